@@ -89,24 +89,12 @@ def main(argv: list[str] | None = None) -> int:
                 path.unlink()
             _run(["simulate", "--robot", args.robot, "--trajectory", traj, "--samples", str(n),
                   "--seed", str(seed), "--out", str(path)])
-    s1dir = work / "stage1"
-    s1argv = stage1_argv(sim, s1dir, args.stage1_seconds)
-    recipe = s1dir / "recipe.json"
-    same = recipe.exists() and json.loads(recipe.read_text()) == s1argv
-    if not (_cached(s1dir / "metrics.json", args.force) and same):
-        _run(s1argv)
-        recipe.write_text(json.dumps(s1argv) + "\n")
-    s1 = json.loads((s1dir / "metrics.json").read_text())
-    s1["argv"] = s1argv
-    model = s1dir / "stage1.safetensors"
-    evals = {}
-    for name, data in (("sine-grid-test", test), ("cubic", cubic), ("random-sines", rand),
-                       ("raisim-valid1", SHARED / "peer" / "raisim-valid1.csv"),
-                       ("raisim-valid2", SHARED / "peer" / "raisim-valid2.csv")):
-        if data.exists():
-            evals[name] = _run(["evaluate", "--model", str(model), "--data", str(data),
-                                "--stage1-only", "--json", "--plot",
-                                str(work / f"eval-{name}.png")])
+    s1, evals = stage1_step(work / "stage1", sim, test, cubic, rand, args, plots=True)
+    if test.exists():
+        s1["error_budget"] = error_budget(work / "stage1" / "stage1.safetensors", test, args.robot)
+    # Ablation: the same recipe without the static-map prior (the paper's plain network).
+    plain, plain_evals = stage1_step(work / "stage1-plain", sim, test, cubic, rand, args,
+                                     plots=False, extra=["--prior", "none"])
     bdir = work / "bridge"
     if not _cached(bdir / "metrics.json", args.force):
         _run(["train-bridge", "--data", str(SIM2REAL), "--out", str(bdir), "--json"])
@@ -121,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                       "--json"])
             sweeps[table] = (sdir / f"{table}.md").read_text()
     doc.parent.mkdir(parents=True, exist_ok=True)
-    text = render(args, s1, evals, br, sweeps, figs)
+    text = render(args, s1, evals, br, sweeps, figs, (plain, plain_evals))
     text = text.replace("## Sim2Real bridge", static_check(args.robot, sim) + "## Sim2Real bridge", 1)
     # Paths relative to the repository (the document is read from a clone anywhere).
     text = text.replace(str(ROOT) + "/", "").replace(str(SHARED.resolve()) + "/", "../shared/")
@@ -130,47 +118,170 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def stage1_step(s1dir: Path, sim: Path, test: Path, cubic: Path, rand: Path,
+                args: argparse.Namespace, plots: bool, extra: list[str] | None = None
+                ) -> tuple[dict, dict]:
+    """Train (or reuse) one stage-1 recipe and score it on every evaluation set."""
+    s1argv = stage1_argv(sim, s1dir, args.stage1_seconds) + list(extra or [])
+    recipe = s1dir / "recipe.json"
+    same = recipe.exists() and json.loads(recipe.read_text()) == s1argv
+    if not (_cached(s1dir / "metrics.json", args.force) and same):
+        _run(s1argv)
+        recipe.write_text(json.dumps(s1argv) + "\n")
+    s1 = json.loads((s1dir / "metrics.json").read_text())
+    s1["argv"] = s1argv
+    model = s1dir / "stage1.safetensors"
+    evals = {}
+    for name, data in (("sine-grid-test", test), ("cubic", cubic), ("random-sines", rand),
+                       ("raisim-valid1", SHARED / "peer" / "raisim-valid1.csv"),
+                       ("raisim-valid2", SHARED / "peer" / "raisim-valid2.csv")):
+        if data.exists():
+            plot = ["--plot", str(s1dir.parent / f"eval-{name}.png")] if plots else []
+            evals[name] = _run(["evaluate", "--model", str(model), "--data", str(data), "--robot", args.robot,
+                                "--stage1-only", "--json", *plot])
+    return s1, evals
+
+
 def stage1_argv(sim: Path, out: Path, seconds: float) -> list[str]:
     """The stage-1 results recipe (not the paper's schedule; see docs/results.md): the sine grid
     plus 20 slow stance runs, trained on settled-stance rows only (flight and landing impacts
-    left out), fixed batch 1024, Adam 3e-3 with a cosine decay over 40 epochs."""
+    left out), fixed batch 1024, Adam 3e-3 with a cosine decay over 120 epochs."""
     return ["train-stage1", "--data", str(sim), "--out", str(out), "--slow-runs", "20", "--slow-seconds", "20",
             "--train-on", "stance", "--fixed-batch", "--batch", "1024", "--lr", "3e-3",
-            "--schedule", "cosine", "--epochs", "40", "--max-seconds", str(seconds), "--json"]
+            "--schedule", "cosine", "--epochs", "120", "--max-seconds", str(seconds), "--json"]
 
 
 def static_check(robot_spec: str, sim: Path) -> str:
-    """Cross-simulator physics check: the stance map ``J^-T tau`` against the GRF at rest, in
-    the authors' RaiSim valid1 set and in our quasi-static rows (markdown paragraph)."""
+    """Cross-simulator physics check (markdown paragraph): both simulators' GRF against
+    leg-model's rigid-body stance dynamics evaluated on their own logged states (the joint
+    view ``J^-T (M ddq + h - tau)``, accelerations from the logged rates)."""
     import numpy as np
 
     try:
         import grf_rs  # type: ignore[import-not-found]
 
-        from grf_train.data import read_log, read_raisim
+        from grf_train.data import read_log
     except ImportError:
         return ""
-    path = SHARED / "peer" / "raisim-valid1.csv"
-    if not path.exists():
-        return ""
     robot = grf_rs.Robot.load(robot_spec)
-    x, g = read_raisim(path)
-    fz = grf_rs.torque_to_grf(robot, x[:, 0].copy(), x[:, 3].copy(), x[:, 12].copy(),
-                              x[:, 13].copy())["fz"]
+
+    def resid(q1, q2, dq1, dq2, a1, a2, t1, t2, g) -> np.ndarray:  # noqa: ANN001
+        f = grf_rs.joint_view(robot, q1, q2, dq1, dq2, a1, a2, t1, t2)["fz"]
+        return np.asarray(f, float) - g
+
+    parts = []
+    for name in ("raisim-valid1", "raisim-valid2"):
+        path = SHARED / "peer" / f"{name}.csv"
+        if not path.exists():
+            continue
+        d = np.loadtxt(path, delimiter=",")
+        # The CSV holds rates at t and t - 20 ms: a backward difference over 20 ms.
+        r = resid(d[:, 0], d[:, 3], d[:, 6], d[:, 9], (d[:, 6] - d[:, 7]) / 0.02,
+                  (d[:, 9] - d[:, 10]) / 0.02, d[:, 12], d[:, 13], d[:, 14])
+        parts.append(f"RaiSim {name.split('-')[1]}: mean {np.mean(r):+.1e} N, "
+                     f"RMS {np.sqrt(np.mean(r ** 2)):.1e} N")
     c = read_log(sim)
-    st = (c["contact"] > 0.5) & (np.abs(c["dq1"]) < 0.05) & (np.abs(c["dq2"]) < 0.05)
-    fz2 = grf_rs.torque_to_grf(robot, c["q1"][st], c["q2"][st], c["tau1"][st],
-                               c["tau2"][st])["fz"]
-    return (f"Physics check at rest (J^-T tau minus the GRF, N): RaiSim valid1 "
-            f"{np.mean(fz - g):+.3f}, our simulator {np.mean(fz2 - c['grf'][st]):+.3f} "
-            f"({int(st.sum())} quasi-static rows). Near-equal offsets mean the static torque-to-GRF "
-            "relation of both simulators agrees (the offset itself is part of the leg's "
-            "statics, not a simulator difference); the remaining cross-simulator error is the network's own error plus dynamic "
-            "differences (contact model, controller details).\n\n")
+    dt = 1e-3
+    a1 = np.diff(c["dq1"], append=c["dq1"][-1]) / dt
+    a2 = np.diff(c["dq2"], append=c["dq2"][-1]) / dt
+    r = resid(c["q1"], c["q2"], c["dq1"], c["dq2"], a1, a2, c["tau1"], c["tau2"], c["grf"])
+    stance = (c["contact"] > 0.5) & np.isfinite(r)
+    rest = stance & (np.abs(c["dq1"]) < 1e-3) & (np.abs(c["dq2"]) < 1e-3) & (np.abs(a1) < 0.05)
+    parts.append(f"our simulator at rest: mean {np.mean(r[rest]):+.1e} N ({int(rest.sum())} rows), "
+                 f"in stance: median |error| {np.median(np.abs(r[stance])):.1e} N")
+    return ("Physics check: the GRF of each simulator against leg-model's rigid-body stance "
+            "dynamics evaluated on that simulator's own states (" + "; ".join(parts) + "). "
+            "RaiSim follows the rigid-body model of the URDF to the precision of its logged "
+            "rates; so does ours since its contact stiffness was raised to 1000 Hz (with "
+            "rapier's default 60 Hz contact the authors' leg sank 5.6 mm into the ground and "
+            "the torque-to-GRF relation was off by 0.06 N, which a network trained on it "
+            "carried as a bias on the RaiSim sets). The remaining cross-simulator error is "
+            "the network's own.\n\n")
+
+
+def error_budget(model: Path, log: Path, robot_spec: str) -> str:
+    """Markdown paragraph: where the settled-stance error of ``model`` on a simulated sine log
+    lives (reference starts, the last 200 ms before lift-off, the rest)."""
+    import numpy as np
+
+    from grf_train import engine
+    from grf_train.commands.evaluate import away_from_stops, settled_stance, warm_rows
+    from grf_train.data import read_log
+
+    cols = read_log(log)
+    if "h_d" not in cols or "contact" not in cols:
+        return ""
+    out, _ = engine.estimate_log(model, log, cols)
+    ok = np.asarray(out["valid"], bool) & warm_rows(model, cols)
+    err = np.asarray(out["stage1"], float) - cols["grf"]
+    stance = ok & settled_stance(cols["contact"]) & away_from_stops(cols, robot_spec)
+    n = len(err)
+    # A sine starts after its settle hold with a step in the reference rate (a PD torque kick).
+    moving = np.abs(np.diff(cols["h_d"], prepend=cols["h_d"][0])) > 0
+    same_run = np.concatenate([[False], cols["run"][1:] == cols["run"][:-1]]) \
+        if "run" in cols else np.ones(n, bool)
+    # A start: the first moving row after at least 50 still rows of the same run.
+    still = np.concatenate([[0], np.cumsum(~moving)])
+    idx = np.arange(n)
+    held = (idx >= 50) & ((still[idx] - still[np.maximum(idx - 50, 0)]) == 50)
+    starts = np.flatnonzero(moving & held & same_run)
+    kick = np.zeros(n, bool)
+    for i in starts:
+        kick[max(i - 1, 0):i + 30] = True
+    flight = np.flatnonzero(cols["contact"] < 0.5)
+    before = np.zeros(n, bool)
+    nxt = np.searchsorted(flight, np.arange(n))
+    has = nxt < len(flight)
+    before[has] = (flight[nxt[has]] - np.arange(n)[has]) <= 200
+    total = float(np.sum(err[stance] ** 2))
+
+    def part(mask: np.ndarray) -> str:
+        m = stance & mask
+        share = float(np.sum(err[m] ** 2)) / total if total > 0 else float("nan")
+        return f"{np.sqrt(np.mean(err[m] ** 2)):.3g} N over {int(m.sum())} rows, {100 * share:.0f} %"
+
+    return (f"Where the settled-stance error on `{log.name}` lives (RMSE, rows, share of the "
+            f"squared error): the 30 ms after each of the {len(starts)} sine starts (the "
+            f"reference rate steps from 0, a PD torque kick that the contact rings to): "
+            f"{part(kick)}; the last 200 ms before a lift-off: {part(before & ~kick)}; "
+            f"the rest: {part(~kick & ~before)}. Median |error| over settled stance "
+            f"{np.median(np.abs(err[stance])):.2g} N.\n")
+
+
+def ablation(s1: dict, evals: dict, plain: dict, plain_evals: dict) -> list[str]:
+    """Markdown: the static-map prior against the same recipe without it (settled-stance RMSE
+    where a set has flight rows, else all rows)."""
+    spec = s1.get("prior")
+    out = ["### Static-map prior", "",
+           "The network above learns the GRF minus the static stance map "
+           "`fz = [-J^-T tau]_z` of the robot's geometry "
+           f"(`{json.dumps(spec)}`), and the exported file adds the map back "
+           "(`stage1.prior`, docs/weights-format.md; computed in grf-infer next to the MLP). "
+           "In settled stance the map carries almost all of the GRF, so the network's "
+           "target is far smaller than the GRF itself. Same data, recipe and budget without "
+           "the prior (`--prior none`, the paper's plain network):", "",
+           "| evaluation | rows | RMSE with prior (N) | RMSE plain (N) | ratio |",
+           "|---|---|---|---|---|"]
+
+    def pick(e: dict) -> tuple[str, dict]:
+        st = e.get("settled_stance") or e.get("val_settled_stance")
+        return ("settled stance", st) if st else ("all", e)
+
+    pairs = [("held-out runs", {"settled_stance": s1.get("val_settled_stance"), **s1["val"]},
+              {"settled_stance": plain.get("val_settled_stance"), **plain["val"]})]
+    pairs += [(k, evals[k], plain_evals[k]) for k in evals if k in plain_evals]
+    for name, a, b in pairs:
+        part, ea = pick(a)
+        _, eb = pick(b)
+        ratio = eb["rmse"] / ea["rmse"] if ea["rmse"] > 0 else float("nan")
+        out.append(f"| {name} | {part} | {ea['rmse']:.4g} | {eb['rmse']:.4g} | {ratio:.1f}x |")
+    out += ["", f"Plain network: {plain['epochs_done']} epochs in {plain['train_seconds']:.0f} s.",
+            ""]
+    return out
 
 
 def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: dict[str, str],
-           figs: Path) -> str:
+           figs: Path, plain: tuple[dict, dict] | None = None) -> str:
     """The markdown text of the results section."""
     v = s1["val"]
     hist = s1.get("history", {})
@@ -201,9 +312,12 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              "the flight/landing rows); `--train-on no-landing` (stance and flight) or `all` "
              "(the paper's: every row) give smaller flight/landing errors and larger stance "
              "errors.", "",
-             "Rows: *settled stance* = in contact with no flight in the previous 100 ms; "
-             "*flight/landing* = the rest (flight phases and the 100 ms after each "
-             "touch-down). The total is over all rows.", "",
+             "Rows: *settled stance* = in contact with no flight in the previous 100 ms and "
+             "no joint at its stop (within 0.02 rad of a limit of the robot file, from 5 ms "
+             "before to 40 ms after; a stop's reaction torque is not in the motor torques, so "
+             "no torque-based estimator sees it: on this robot a crouch onto the knee stop "
+             "makes 100-300 N spikes); *flight/landing* = the rest (flight phases, the 100 ms "
+             "after each touch-down, joint stops). The total is over all rows.", "",
              "| evaluation | rows | RMSE (N) | R^2 | max error (N) | bias (N) | n | paper |",
              "|---|---|---|---|---|---|---|---|"]
 
@@ -228,6 +342,11 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                 lines.append(row(name, part, st))
     reached = f"{t_target:.0f} s" if t_target else "not reached within the budget"
     lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {reached}.", ""]
+    budget = s1.get("error_budget")
+    if budget:
+        lines += [budget, ""]
+    if plain is not None:
+        lines += ablation(s1, evals, *plain)
     for name, e in evals.items():
         if e.get("plot"):
             lines.append(f"![{name}]({_copy_fig(e['plot'], figs)})")

@@ -91,13 +91,15 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
         checkpoint_path: str | Path | None = None, progress: bool = True,
         desc: str = "train", on_epoch: Callable[[int, MLP], None] | None = None,
         resume: dict | None = None, stage: str = "stage1",
-        features: dict | None = None) -> History:
+        features: dict | None = None, prior: dict | None = None) -> History:
     """Train ``model`` in place; on return it holds the best-validation weights.
 
     Normalisation must be set on the model beforehand. The loss is the MSE of the normalised
     output. Without validation data the last epoch is kept. The checkpoint follows
     ``grf-ckpt/1`` (``grf_train.weights``): ``stage`` holds the best weights so far, so
     ``grf-train export --checkpoint`` can use it after an interrupt; the rest resumes training.
+    With a stage-1 ``prior`` spec (``grf_train.prior``), ``y_*`` are the residuals the network
+    learns and the checkpoint records the spec, so the exported model adds the prior back.
     """
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -190,6 +192,7 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
                          f"{stage}_arch": {"sizes": [model.n_in, *model.hidden, 1],
                                            "activation": model.activation_name},
                          f"{stage}_features": features,
+                         f"{stage}_prior": prior,
                          "info": {"epoch": epoch, "best_epoch": hist.best_epoch,
                                   "best_val_mse": hist.best_val_mse},
                          "model": model.state_dict(), "optimizer": opt.state_dict(),

@@ -16,6 +16,7 @@ a dict with these keys (any stage may be absent or ``None``)::
       "bridge": Mlp.state_dict(),
       "bridge_arch": {"sizes": [20, 8, ..., 8, 1], "activation": "swish"},
       "bridge_features": BRIDGE_FEATURES-like dict,
+      "stage1_prior": {"kind": "static_map", ...} or None,   # grf_train.prior
       "info": {...},                        # provenance, JSON-serialisable
       ...                                   # anything else (epoch, optimiser state) is ignored
     }
@@ -41,6 +42,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from grf_train.atomic import atomic_path
+from grf_train.prior import StaticMap, check_spec
 
 FORMAT = "grf-mlp/1"
 CHECKPOINT_FORMAT = "grf-ckpt/1"
@@ -93,6 +95,8 @@ class Mlp(nn.Module):
         self.register_buffer("in_std", torch.ones(self.sizes[0]))
         self.register_buffer("out_mean", torch.zeros(1))
         self.register_buffer("out_std", torch.ones(1))
+        #: Stage 1's physics prior (``grf_train.prior.StaticMap``), added to the output; None: none.
+        self.prior: nn.Module | None = None
 
     def set_norm(
         self,
@@ -127,13 +131,17 @@ class Mlp(nn.Module):
         return bool((self.out_mean != 0).any() or (self.out_std != 1).any())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Evaluate on ``[batch, in]`` (normalisation included); returns ``[batch, 1]``."""
+        """Evaluate on ``[batch, in]`` (normalisation and prior included); returns ``[batch, 1]``."""
+        raw = x
         x = (x - self.in_mean) / self.in_std
         for i, layer in enumerate(self.layers):
             if i > 0:
                 x = self.act(x)
             x = layer(x)
-        return x * self.out_std + self.out_mean
+        y = x * self.out_std + self.out_mean
+        if self.prior is not None:
+            y = (y.double() + self.prior(raw).unsqueeze(-1)).to(y.dtype)
+        return y
 
 
 def _linear_chain(obj: Any) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -197,6 +205,7 @@ def save_model(
     bridge_activation: str | None = None,
     stage1_norm: Mapping[str, Any] | None = None,
     bridge_norm: Mapping[str, Any] | None = None,
+    stage1_prior: Mapping[str, Any] | None = None,
     info: Mapping[str, Any] | None = None,
     force: bool = False,
 ) -> Path:
@@ -207,7 +216,8 @@ def save_model(
     (``<prefix>.weight`` / ``<prefix>.bias`` in order). At least one stage is required.
     ``*_activation`` overrides (default: the Mlp's, else ``swish``); ``*_norm`` is a dict with
     any of ``in_mean, in_std, out_mean, out_std`` (overrides the Mlp's). ``*_features`` default
-    to :data:`STAGE1_FEATURES` / :data:`BRIDGE_FEATURES`. ``info`` is stored as JSON.
+    to :data:`STAGE1_FEATURES` / :data:`BRIDGE_FEATURES`. ``stage1_prior`` (default: the stage-1
+    Mlp's ``prior``) is stored as ``stage1.prior``. ``info`` is stored as JSON.
     Raises ``FileExistsError`` if ``path`` exists and ``force`` is false, ``ValueError`` on an
     inconsistent network.
     """
@@ -252,6 +262,11 @@ def save_model(
                 raise ValueError(f"{stage}.norm: {a} and {b} go together")
         metadata[f"{stage}.activation"] = activation
         metadata[f"{stage}.features"] = json.dumps(dict(feats if feats is not None else default_feats))
+        prior = getattr(net, "prior", None) if isinstance(net, Mlp) else None
+        if stage == "stage1" and (stage1_prior is not None or prior is not None):
+            spec = stage1_prior if stage1_prior is not None else prior.spec
+            StaticMap(spec, feats if feats is not None else default_feats)  # validates
+            metadata["stage1.prior"] = json.dumps(check_spec(spec))
     if info is not None:
         metadata["info"] = json.dumps(info, default=str)
     _atomic_write(path, tensors, metadata, force)
@@ -273,7 +288,8 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
 
 def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a ``grf-mlp/1`` file back: ``{"stage1": Mlp|None, "bridge": Mlp|None,
-    "stage1_features": dict|None, "bridge_features": dict|None, "info": dict|None}``."""
+    "stage1_features": dict|None, "bridge_features": dict|None, "stage1_prior": dict|None,
+    "info": dict|None}`` (the stage-1 Mlp carries its prior)."""
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
@@ -300,6 +316,10 @@ def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
         net.eval()
         out[stage] = net
         out[f"{stage}_features"] = json.loads(meta[f"{stage}.features"]) if f"{stage}.features" in meta else None
+    out["stage1_prior"] = None
+    if "stage1.prior" in meta and out["stage1"] is not None:
+        out["stage1_prior"] = json.loads(meta["stage1.prior"])
+        out["stage1"].prior = StaticMap(out["stage1_prior"], out["stage1_features"] or STAGE1_FEATURES)
     return out
 
 
@@ -389,6 +409,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         out[stage] = net
         out[f"{stage}_features"] = ckpt.get(f"{stage}_features")
         found = True
+    out["stage1_prior"] = ckpt.get("stage1_prior")
+    if out["stage1_prior"] is not None and out["stage1"] is not None:
+        out["stage1"].prior = StaticMap(out["stage1_prior"], out["stage1_features"] or STAGE1_FEATURES)
     if not found:
         raise ValueError(f"{path}: checkpoint holds neither stage1 nor bridge")
     return out

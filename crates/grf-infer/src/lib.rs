@@ -18,6 +18,7 @@ pub mod features;
 pub mod kernel;
 pub mod mlp;
 pub mod model;
+pub mod prior;
 pub mod two_stage;
 
 pub use act::Activation;
@@ -28,6 +29,7 @@ pub use kernel::Isa;
 pub use leg_model::JointState;
 pub use mlp::{LinearSpec, Mlp};
 pub use model::{BridgeNet, FORMAT, ModelFile, Stage1Net};
+pub use prior::StaticMapPrior;
 pub use two_stage::TwoStageEstimator;
 
 /// Stage-1 layer sizes of the paper (14 inputs, 9 linear layers of 32, 1 output).

@@ -79,6 +79,7 @@ fn bench(
             Stage1Net {
                 mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1)?,
                 features: Stage1Features::authors(),
+                prior: None,
             },
             None,
             "random".to_string(),
@@ -130,7 +131,7 @@ fn bench(
         |k| {
             let r = &rows1[k % rows1.len()];
             s1.mlp.input_mut().copy_from_slice(r);
-            black_box(s1.mlp.run());
+            black_box(s1.run());
         },
         batches,
         per_batch,
@@ -198,7 +199,9 @@ fn info(path: PathBuf) -> Result<()> {
     let s1 = m.stage1.as_ref().map(|s| {
         json!({"sizes": s.mlp.sizes(), "activation": s.mlp.activation().name(),
                "columns": s.features.describe(), "max_lag_ticks": s.features.max_lag,
-               "period_ms": s.features.period_ms})
+               "period_ms": s.features.period_ms,
+               "prior": s.prior.map(|p| json!({"kind": "static_map", "l1": p.l1, "l2": p.l2,
+                                               "foot_radius": p.foot_radius}))})
     });
     let b = m.bridge.as_ref().map(|b| {
         json!({"sizes": b.mlp.sizes(), "activation": b.mlp.activation().name(),

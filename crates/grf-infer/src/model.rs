@@ -9,6 +9,7 @@ use crate::act::Activation;
 use crate::error::LoadError;
 use crate::features::{BridgeFeatures, Stage1Features};
 use crate::mlp::{LinearSpec, Mlp};
+use crate::prior::StaticMapPrior;
 
 /// The format name stored in the `format` metadata key.
 pub const FORMAT: &str = "grf-mlp/1";
@@ -20,6 +21,22 @@ pub struct Stage1Net {
     pub mlp: Mlp,
     /// Which joint-state values at which lags form its input.
     pub features: Stage1Features,
+    /// Physics prior added to the network's output (`stage1.prior`), if any.
+    pub prior: Option<StaticMapPrior>,
+}
+
+impl Stage1Net {
+    /// Evaluate on the network's input buffer (fill [`Mlp::input_mut`] first): the network's
+    /// output plus the prior, N. No allocation.
+    #[inline]
+    pub fn run(&mut self) -> f32 {
+        let p = self.prior.map(|p| p.eval(self.mlp.input_mut()));
+        let y = self.mlp.run();
+        match p {
+            Some(p) => (y as f64 + p) as f32,
+            None => y,
+        }
+    }
 }
 
 /// The Sim2Real bridge network with its feature specification.
@@ -252,7 +269,15 @@ impl ModelFile {
                     ),
                 });
             }
-            Some(Stage1Net { mlp, features })
+            let prior = match metadata.get("stage1.prior") {
+                Some(json) => Some(StaticMapPrior::parse(json, &features)?),
+                None => None,
+            };
+            Some(Stage1Net {
+                mlp,
+                features,
+                prior,
+            })
         } else {
             None
         };

@@ -204,7 +204,7 @@ impl Stage1Net {
                     for (d, v) in self.mlp.input_mut().iter_mut().zip(row) {
                         *d = *v as f32;
                     }
-                    self.mlp.run() as f64
+                    self.run() as f64
                 } else {
                     f64::NAN
                 }
@@ -262,12 +262,11 @@ impl GrfEstimator for TwoStageEstimator {
             self.hist.fill(c);
             self.seeded = true;
         }
-        let mlp = &mut self.s1.mlp;
-        let input = mlp.input_mut();
+        let input = self.s1.mlp.input_mut();
         for (d, &(comp, lag)) in input.iter_mut().zip(self.plan.iter()) {
             *d = self.hist.ago(lag)[comp];
         }
-        let y = mlp.run();
+        let y = self.s1.run();
         if !y.is_finite() {
             return self.invalid();
         }

@@ -304,3 +304,49 @@ fn from_file_names_the_file() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn static_map_prior_is_added_to_stage1() {
+    use grf_infer::{GrfEstimator, JointState};
+    let prior = r#"{"kind": "static_map", "l1": 0.23, "l2": 0.23, "foot_radius": 0.015}"#;
+    let ts = stage("stage1", &[14, 32, 32, 32, 32, 32, 32, 32, 32, 1], 1);
+    let plain = meta(&[
+        ("format", "grf-mlp/1"),
+        ("stage1.activation", "swish"),
+        ("stage1.features", S1_FEATURES),
+    ]);
+    let mut with = plain.clone();
+    with.insert("stage1.prior".into(), prior.into());
+    let m = ModelFile::from_bytes(&file(&ts, with)).unwrap();
+    let p = m.stage1.as_ref().unwrap().prior.unwrap();
+    let mut a = TwoStageEstimator::from_model(m).unwrap();
+    let mut b = TwoStageEstimator::from_bytes(&file(&ts, plain.clone())).unwrap();
+    let s = JointState {
+        q: [1.0568, -2.1429],
+        dq: [0.01, -0.02],
+        tau: [-0.675, 3.394],
+    };
+    let (ya, yb) = (a.update(&s).stage1, b.update(&s).stage1);
+    let fz = p.fz(
+        [s.q[0] as f32 as f64, s.q[1] as f32 as f64],
+        [s.tau[0] as f32 as f64, s.tau[1] as f32 as f64],
+    );
+    assert!((ya - (yb + fz)).abs() < 1e-4, "{ya} vs {yb} + {fz}");
+    assert!(fz > 18.0, "the rest pose carries most of the weight: {fz}");
+
+    // Rows evaluated offline go through the same sum.
+    let mut row = vec![0.0f64; 14];
+    (row[0], row[3], row[12], row[13]) = (s.q[0], s.q[1], s.tau[0], s.tau[1]);
+    let ra = a.stage1_mut().eval_rows(&row, 14).unwrap()[0];
+    let rb = b.stage1_mut().eval_rows(&row, 14).unwrap()[0];
+    assert!((ra - (rb + fz)).abs() < 1e-4, "{ra} vs {rb} + {fz}");
+
+    // A prior the runtime cannot serve is refused with its key named.
+    let mut bad = plain;
+    bad.insert("stage1.prior".into(), r#"{"kind": "rigid_body"}"#.into());
+    let (e, s) = err(&file(&ts, bad));
+    assert!(
+        matches!(e, LoadError::Features { .. }) && s.contains("stage1.prior"),
+        "{s}"
+    );
+}

@@ -13,6 +13,7 @@ fn measure(samples: usize, iterations: usize) {
     let options = SimOptions {
         plant: PlantConfig {
             solver_iterations: iterations,
+            ..Default::default()
         },
     };
     let start = Instant::now();

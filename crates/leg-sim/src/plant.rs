@@ -40,6 +40,14 @@
 //! impulses), one stabilization iteration. Measured by the crate's tests: static GRF within 0.01 %
 //! of the weight, foot sink well under 1 mm.
 //!
+//! Contact stiffness: rapier's contacts are soft constraints (a spring of natural frequency `f`
+//! and damping ratio 10); under load the ball settles into the ground by a depth that falls as
+//! `1/f^2`. With rapier's default for contacts on a fixed body (60 Hz) the authors' 2 kg leg sinks
+//! 5.6 mm; the contact point then sits off the rigid-body geometry, and the torque-to-GRF
+//! relation in stance is off by about 0.06 N against the rigid model (and the authors' RaiSim
+//! data, which match it to 2e-5 N). [`PlantConfig::contact_frequency`] = 1000 Hz makes the sink
+//! 0.02 mm and the rigid-model residual about 2e-4 N.
+//!
 //! # Readings
 //! After each step: joint coordinates from the multibody joints, rates from the multibody's
 //! generalized velocity (link body velocities are one substep stale), and the GRF on the foot
@@ -57,12 +65,19 @@ use crate::error::SimError;
 pub struct PlantConfig {
     /// rapier's `num_solver_iterations` (internal substeps per step), >= 1.
     pub solver_iterations: usize,
+    /// Natural frequency of the foot–ground contact constraint, Hz (> 0; rapier's
+    /// `static_contact_softness`, damping ratio kept at rapier's 10). See the module docs.
+    pub contact_frequency: f64,
 }
+
+/// Default [`PlantConfig::contact_frequency`], Hz.
+pub const CONTACT_FREQUENCY: f64 = 1000.0;
 
 impl Default for PlantConfig {
     fn default() -> Self {
         Self {
             solver_iterations: 2,
+            contact_frequency: CONTACT_FREQUENCY,
         }
     }
 }
@@ -156,6 +171,15 @@ impl Plant {
         p.num_solver_iterations = config.solver_iterations;
         p.num_internal_stabilization_iterations = 1;
         p.contact_recycling = false;
+        if !(config.contact_frequency.is_finite() && config.contact_frequency > 0.0) {
+            return Err(SimError::Parameter {
+                name: "contact_frequency",
+                reason: "must be a positive frequency in Hz".into(),
+            });
+        }
+        // The ground is a fixed body: its contacts use the static softness.
+        p.static_contact_softness.natural_frequency = r(config.contact_frequency);
+        p.contact_softness.natural_frequency = r(config.contact_frequency);
 
         // Ground: fixed cuboid with its top face on y = 0. Its own body, so that it is not part of
         // the multibody (contacts inside one multibody are filtered out).

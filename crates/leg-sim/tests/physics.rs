@@ -43,18 +43,39 @@ fn static_stance_grf_is_the_weight_and_the_foot_does_not_sink() {
             assert!(col(&log, "contact")[1000..].iter().all(|&c| c == 1.0));
         }
     }
-    // Sink: the foot centre stays within 1 mm of one radius above the ground.
-    let robot = Robot::seed();
-    let mut plant = Plant::new(&robot, 0.3).unwrap();
-    let q0 = plant.state().q;
-    for _ in 0..1000 {
-        let s = plant.state();
-        let tau = [0, 1].map(|j| 70.0 * (q0[j] - s.q[j]) - 2.5 * s.dq[j]);
-        plant.step(tau);
+    // Sink: the foot centre stays within 0.1 mm of one radius above the ground (rapier's
+    // default 60 Hz contact let the authors' leg sink 5.6 mm; see the plant's module docs).
+    for robot in [Robot::seed(), Robot::authors()] {
+        let mut plant = Plant::new(&robot, 0.25).unwrap();
+        let q0 = plant.state().q;
+        for _ in 0..2000 {
+            let s = plant.state();
+            let tau = [0, 1].map(|j| 70.0 * (q0[j] - s.q[j]) - 2.5 * s.dq[j]);
+            plant.step(tau);
+        }
+        let sink = robot.foot_radius - plant.foot_height();
+        println!("{}: sink {sink}", robot.name);
+        assert!(sink.abs() < 1e-4, "{}: sink {sink} m", robot.name);
     }
-    let sink = robot.foot_radius - plant.foot_height();
-    println!("sink {sink}");
-    assert!(sink.abs() < 1e-3, "sink {sink} m");
+}
+
+#[test]
+fn authors_stance_grf_matches_the_rigid_body_model() {
+    // The authors' RaiSim data match leg-model's rigid-body dynamics to 2e-5 N at rest; our
+    // simulator must too, or a network trained on it carries the difference as a bias.
+    let robot = Robot::authors();
+    let log = simulate_run(&robot, &sine(0.22, 0.02, 0.5, 4.0), 1).unwrap();
+    assert!(
+        col(&log, "contact").iter().all(|&c| c == 1.0),
+        "stays in stance"
+    );
+    let (rms, swing) = analytic_vs_sim(&robot, &log);
+    println!("authors: rms {rms} N over a {swing} N swing");
+    assert!(swing > 1.0, "a real swing: {swing}");
+    assert!(
+        rms < 0.03,
+        "rms {rms} N (rapier's default contact: about 0.07)"
+    );
 }
 
 /// Rows in stance where the analytic joint-view GRF can be formed from consecutive rows.
@@ -107,6 +128,7 @@ fn dynamic_grf_matches_the_analytic_model() {
         let options = SimOptions {
             plant: leg_sim::PlantConfig {
                 solver_iterations: iterations,
+                ..Default::default()
             },
         };
         let n = traj.ticks(robot.control_period);
@@ -204,6 +226,7 @@ fn deep_fast_crouch_stops_at_the_knee_limit() {
         let options = SimOptions {
             plant: leg_sim::PlantConfig {
                 solver_iterations: iterations,
+                ..Default::default()
             },
         };
         let n = traj.ticks(robot.control_period);

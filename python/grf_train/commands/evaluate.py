@@ -42,15 +42,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="score stage 1 even when the model holds a bridge")
     parser.add_argument("--plot", help="write a PNG of estimate vs measured over time here")
     parser.add_argument("--title", help="plot title")
+    parser.add_argument("--robot",
+                        help="the log's robot (default, authors or a file): rows at its joint "
+                        "stops are scored with flight/landing, not settled stance")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False
+def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
+             robot: str | None = None
              ) -> tuple[dict, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Score ``model`` on ``data``: ``(result, time s, measured, {name: estimate})``.
 
     ``result`` holds ``rmse, mse, r2, max_error, bias, n`` of the main estimate (the bridged one
-    when present and not ``stage1_only``), plus ``kind``, ``engine`` and per-stage scores.
+    when present and not ``stage1_only``), plus ``kind``, ``engine`` and per-stage scores. On a
+    log with contact flags it also scores settled stance and flight/landing apart; with
+    ``robot`` (a robot spec) the rows at a joint stop (:func:`away_from_stops`) go with the
+    latter.
     """
     if not Path(model).exists():
         raise DataError(model, "no such model file")
@@ -93,7 +100,12 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False
         result["bridge"] = scores(br[valid], grf[valid])
         estimates["both stages"] = br[valid]
     if "contact" in cols:
-        settled = settled_stance(cols["contact"])[valid]
+        settled = settled_stance(cols["contact"])
+        if robot is not None:
+            away = away_from_stops(cols, robot)
+            result["stop_rows"] = int((~away[valid]).sum())
+            settled = settled & away
+        settled = settled[valid]
         est = br[valid] if has_bridge and not stage1_only else s1[valid]
         result["settled_stance"] = scores(est[settled], grf[valid][settled])
         if (~settled).any():
@@ -112,6 +124,32 @@ def settled_stance(contact: np.ndarray, after_ms: int = 100) -> np.ndarray:
     idx = np.arange(len(flight))
     lo = np.maximum(idx - after_ms, 0)
     return (c[idx + 1] - c[lo]) == 0
+
+
+#: A joint within this much of a limit of the robot file is at its stop, rad.
+STOP_MARGIN_RAD = 0.02
+#: Rows left out before and after a stop contact, ms (the feature lags and the impact's ringing).
+STOP_BEFORE_MS, STOP_AFTER_MS = 5, 40
+
+
+def away_from_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
+    """Rows with no joint at its stop (within ``STOP_MARGIN_RAD`` of a joint limit of
+    ``robot_spec``) from ``STOP_BEFORE_MS`` ahead to ``STOP_AFTER_MS`` back (1 kHz rows).
+
+    A stop's reaction torque is never in the logged motor torques, so no estimator that reads
+    them can know the GRF there (on the authors' robot a crouch onto the knee stop makes
+    100-300 N spikes); these rows are scored apart, like landings."""
+    from grf_train.closeloop.robot import load_params
+
+    p = load_params(robot_spec)
+    at = np.zeros(len(cols["q1"]), dtype=bool)
+    for q, (lo, hi) in (("q1", p.hip_limits), ("q2", p.knee_limits)):
+        at |= (cols[q] <= lo + STOP_MARGIN_RAD) | (cols[q] >= hi - STOP_MARGIN_RAD)
+    c = np.concatenate([[0], np.cumsum(at)])
+    idx = np.arange(len(at))
+    lo_i = np.maximum(idx - STOP_AFTER_MS, 0)
+    hi_i = np.minimum(idx + STOP_BEFORE_MS + 1, len(at))
+    return (c[hi_i] - c[lo_i]) == 0
 
 
 def warm_rows(model: str | Path, cols: dict[str, np.ndarray]) -> np.ndarray:
@@ -134,7 +172,7 @@ def warm_rows(model: str | Path, cols: dict[str, np.ndarray]) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print."""
-    result, t, measured, estimates = evaluate(args.model, args.data, args.stage1_only)
+    result, t, measured, estimates = evaluate(args.model, args.data, args.stage1_only, args.robot)
     if args.stage1_only:
         estimates = {k: v for k, v in estimates.items() if k.startswith("stage 1")}
     if args.plot:

@@ -24,6 +24,8 @@ from grf_train.data import DataError, read_log, run_ids, stage1_features
 from grf_train.metrics import fmt, scores
 from grf_train.models import MLP, describe, to_format
 from grf_train.plots import estimate_vs_measured, training_curves
+from grf_train.prior import StaticMap
+from grf_train.prior import spec_for as prior_spec
 from grf_train.slowset import slow_trajectories
 from grf_train.training import TrainConfig, atomic_write_text, fit, model_from_checkpoint, predict
 
@@ -64,10 +66,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--patience", type=int, default=0)
     parser.add_argument("--train-on", choices=["all", "stance", "no-landing"], default="all",
                         help="rows to train on and select the best epoch by: all; stance = "
-                        "settled stance only (in contact, no flight in the last 100 ms); "
+                        "settled stance only (in contact, no flight in the last 100 ms, no joint "
+                        "of --robot at its stop); "
                         "no-landing = settled stance and flight, without the first 100 ms "
                         "after each touch-down (impacts the 20 ms lags cannot resolve). "
                         "Scores are always reported on all held-out rows too")
+    parser.add_argument("--prior", choices=["static-map", "none"], default="static-map",
+                        help="static-map: the network learns the GRF minus the static stance "
+                        "map -J^-T tau of --robot's geometry (grf_train.prior), which is added "
+                        "back in the exported model; none: the paper's plain network")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true",
                         help=f"small data ({QUICK_TRAIN_ROWS} rows), {QUICK_EPOCHS} epochs, "
@@ -75,7 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--randomize", default="",
                         help="domain randomisation: simulate extra data with effects drawn "
                         "uniformly, e.g. knee_coulomb=0..0.5,hip_viscous=0..0.02")
-    parser.add_argument("--robot", default="authors", help="robot for --randomize data")
+    parser.add_argument("--robot", default="authors",
+                        help="the data's robot: its geometry for --prior, and the robot of the "
+                        "--randomize and --slow-runs data")
     parser.add_argument("--trajectory", default="sine-grid", help="trajectory for --randomize")
     parser.add_argument("--samples", type=int, default=100_000,
                         help="samples per randomised run")
@@ -146,9 +155,9 @@ def slow_log(robot_spec: str, runs: int, seconds: float, seed: int) -> dict[str,
 def gather(args: argparse.Namespace
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict], np.ndarray, np.ndarray]:
     """Features, targets, global run ids (runs renumbered to stay apart), sources, a
-    settled-stance mask (in contact, no flight in the last 100 ms; all True without a
-    ``contact`` column) and a flight mask (foot off the ground)."""
-    from grf_train.commands.evaluate import settled_stance
+    settled-stance mask (in contact, no flight in the last 100 ms, no joint of ``--robot`` at
+    its stop; all True without a ``contact`` column) and a flight mask (foot off the ground)."""
+    from grf_train.commands.evaluate import away_from_stops, settled_stance
 
     xs, ys, rs, ss, fs = [], [], [], [], []
     sources: list[dict] = []
@@ -167,8 +176,8 @@ def gather(args: argparse.Namespace
         _, r = np.unique(r, return_inverse=True)
         xs.append(x)
         ys.append(y)
-        ss.append(settled_stance(cols["contact"])[rows] if "contact" in cols
-                  else np.ones(len(rows), dtype=bool))
+        ss.append((settled_stance(cols["contact"]) & away_from_stops(cols, args.robot))[rows]
+                  if "contact" in cols else np.ones(len(rows), dtype=bool))
         fs.append(cols["contact"][rows] < 0.5 if "contact" in cols
                   else np.zeros(len(rows), dtype=bool))
         rs.append(r + next_run if has_runs else np.full(len(y), -1 - len(sources)))
@@ -240,8 +249,21 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return cfg
 
 
-def _write_outputs(out: Path, model: MLP, metrics: dict) -> Path:
-    path = weights.save_model(out / "stage1.safetensors", stage1=to_format(model),
+def make_prior(args: argparse.Namespace) -> StaticMap | None:
+    """The stage-1 prior the options select (geometry of ``--robot``)."""
+    if args.prior == "none":
+        return None
+    try:
+        import grf_rs  # type: ignore[import-not-found]
+    except ImportError as exc:
+        raise ValueError(f"--prior static-map needs the grf_rs extension ({exc})") from exc
+    return StaticMap(prior_spec(grf_rs.Robot.load(args.robot)), weights.STAGE1_FEATURES)
+
+
+def _write_outputs(out: Path, model: MLP, metrics: dict, prior: StaticMap | None) -> Path:
+    net = to_format(model)
+    net.prior = prior
+    path = weights.save_model(out / "stage1.safetensors", stage1=net,
                               stage1_features=weights.STAGE1_FEATURES,
                               info={"kind": "stage1", **{k: metrics[k] for k in
                                     ("data", "split", "config", "val") if k in metrics}},
@@ -275,7 +297,10 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--train-on {args.train_on}: no rows left (needs a contact column)")
     cfg = config_from_args(args)
     xt = torch.tensor(x, dtype=torch.float32)
-    yt = torch.tensor(y, dtype=torch.float32)
+    prior = make_prior(args)
+    # With a prior the network learns the residual y - prior(x); predictions add it back.
+    base = prior.numpy(x) if prior is not None else np.zeros(len(y))
+    yt = torch.tensor(y - base, dtype=torch.float32)
     torch.manual_seed(args.seed)
     model = MLP(14, [args.nodes] * (args.layers - 1), args.activation)
     model.set_normalisation(xt[i_tr], yt[i_tr])
@@ -294,29 +319,31 @@ def run(args: argparse.Namespace) -> int:
     try:
         hist = fit(model, xt[i_tr], yt[i_tr], xt[i_va], yt[i_va], cfg, ckpt_path,
                    progress=not args.json or sys.stderr.isatty(), desc="stage 1",
-                   resume=resume, features=weights.STAGE1_FEATURES)
+                   resume=resume, features=weights.STAGE1_FEATURES,
+                   prior=prior.spec if prior is not None else None)
     except KeyboardInterrupt:
         if ckpt_path.exists():
             ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
             last = model_from_checkpoint(ckpt)
-            pv = predict(last, xt[i_va])
+            pv = predict(last, xt[i_va]) + base[i_va]
             metrics.update({"interrupted": True, "epochs_done": ckpt["epoch"] + 1,
                             "val": scores(pv, y[i_va])})
-            path = _write_outputs(out, last, metrics)
+            path = _write_outputs(out, last, metrics, prior)
             print(f"interrupted: wrote {path} from the last complete epoch "
                   f"({ckpt['epoch'] + 1})", file=sys.stderr)
         raise
     i_va = i_va_all
-    pv = predict(model, xt[i_va])
+    pv = predict(model, xt[i_va]) + base[i_va]
     s_va = scores(pv, y[i_va])
     sv = settled[i_va]
     metrics.update({"val": s_va, "val_settled_stance": scores(pv[sv], y[i_va][sv]),
                     "val_flight_landing": scores(pv[~sv], y[i_va][~sv]) if (~sv).any() else None,
-                    "train_on": args.train_on, "history": hist.to_dict(),
+                    "train_on": args.train_on, "prior": prior.spec if prior else None,
+                    "history": hist.to_dict(),
                     "train_seconds": hist.seconds,
                     "seconds": time.perf_counter() - t_start,
                     "epochs_done": len(hist.epochs)})
-    path = _write_outputs(out, model, metrics)
+    path = _write_outputs(out, model, metrics, prior)
     n_plot = min(len(i_va), 10_000)
     plot = estimate_vs_measured(out / "stage1.png", np.arange(n_plot) / 1000.0,
                                 y[i_va][:n_plot], {"stage 1": pv[:n_plot]},

@@ -38,6 +38,7 @@ fn main() -> Result<()> {
     let options = SimOptions {
         plant: PlantConfig {
             solver_iterations: iterations,
+            ..Default::default()
         },
     };
     let pool = rayon::ThreadPoolBuilder::new()
