@@ -305,8 +305,9 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              "at 0.05-1 Hz, 0.5-3 s cubic moves over 0.08-0.40 m) cover the near-static, "
              "low-height poses of the RaiSim sets that the sine grid (down to 0.09 m, up to "
              "20 rad/s, 4 % flight) leaves thin. Landing rows (the first 100 ms after a "
-             "touch-down) are left out of training: their impact spikes (up to 467 N) cannot "
-             "be resolved from 20 ms feature lags and dominated the loss.", "",
+             "touch-down) are left out of training: their impact spikes (about 2 kN at most with "
+             "the 1000 Hz contact) cannot be resolved from 20 ms feature lags and dominated "
+             "the loss.", "",
              "Trade-off: this network is trained on settled stance only (flight rows too are "
              "left out), so it is accurate in stance and wrong in flight and at landing (see "
              "the flight/landing rows); `--train-on no-landing` (stance and flight) or `all` "
@@ -377,6 +378,14 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                       "model; RMSE on held-out runs of the sine-grid log. The 27-layer plain "
                       "MLPs stay at the constant predictor (RMSE = the GRF's std) within this "
                       "budget. `--sweep-profile full` gives each model 240 s.", ""]
+        elif table == "table4":
+            lines += ["Full profile: 200,000 training rows, at most 40 epochs or 240 s per "
+                      "model, the paper's adaptive batch (from 64) on all rows, plain networks "
+                      "(no prior); RMSE on all rows of held-out runs of the sine-grid log. A "
+                      "27-layer plain MLP that stays at the constant predictor (RMSE = the "
+                      "GRF's std, about 4.4 N here) did not start to learn within 240 s: "
+                      "without normalisation layers or residual connections, a stack that "
+                      "deep trains slowly from the default initialisation.", ""]
     return "\n".join(lines) + "\n"
 
 
