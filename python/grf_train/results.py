@@ -160,7 +160,7 @@ def static_check(robot_spec: str, sim: Path) -> str:
     try:
         import grf_rs  # type: ignore[import-not-found]
 
-        from grf_train.data import read_log
+        from grf_train.data import read_log, read_raisim
     except ImportError:
         return ""
     robot = grf_rs.Robot.load(robot_spec)
@@ -174,10 +174,10 @@ def static_check(robot_spec: str, sim: Path) -> str:
         path = SHARED / "peer" / f"{name}.csv"
         if not path.exists():
             continue
-        d = np.loadtxt(path, delimiter=",")
-        # The CSV holds rates at t and t - 20 ms: a backward difference over 20 ms.
-        r = resid(d[:, 0], d[:, 3], d[:, 6], d[:, 9], (d[:, 6] - d[:, 7]) / 0.02,
-                  (d[:, 9] - d[:, 10]) / 0.02, d[:, 12], d[:, 13], d[:, 14])
+        x, g = read_raisim(path)
+        # The rows hold rates at t and t - 20 ms: a backward difference over 20 ms.
+        r = resid(x[:, 0], x[:, 3], x[:, 6], x[:, 9], (x[:, 6] - x[:, 7]) / 0.02,
+                  (x[:, 9] - x[:, 10]) / 0.02, x[:, 12], x[:, 13], g)
         parts.append(f"RaiSim {name.split('-')[1]}: mean {np.mean(r):+.1e} N, "
                      f"RMS {np.sqrt(np.mean(r ** 2)):.1e} N")
     c = read_log(sim)
@@ -205,7 +205,7 @@ def error_budget(model: Path, log: Path, robot_spec: str) -> str:
     import numpy as np
 
     from grf_train import engine
-    from grf_train.commands.evaluate import away_from_stops, settled_stance, warm_rows
+    from grf_train.commands.evaluate import stance_rows, warm_rows
     from grf_train.data import read_log
 
     cols = read_log(log)
@@ -214,7 +214,7 @@ def error_budget(model: Path, log: Path, robot_spec: str) -> str:
     out, _ = engine.estimate_log(model, log, cols)
     ok = np.asarray(out["valid"], bool) & warm_rows(model, cols)
     err = np.asarray(out["stage1"], float) - cols["grf"]
-    stance = ok & settled_stance(cols["contact"]) & away_from_stops(cols, robot_spec)
+    stance = ok & stance_rows(cols, robot_spec)
     n = len(err)
     # A sine starts after its settle hold with a step in the reference rate (a PD torque kick).
     moving = np.abs(np.diff(cols["h_d"], prepend=cols["h_d"][0])) > 0

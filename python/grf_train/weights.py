@@ -42,7 +42,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from grf_train.atomic import atomic_path
-from grf_train.prior import StaticMap, check_spec
+from grf_train.prior import StaticMap
 
 FORMAT = "grf-mlp/1"
 CHECKPOINT_FORMAT = "grf-ckpt/1"
@@ -265,8 +265,8 @@ def save_model(
         prior = getattr(net, "prior", None) if isinstance(net, Mlp) else None
         if stage == "stage1" and (stage1_prior is not None or prior is not None):
             spec = stage1_prior if stage1_prior is not None else prior.spec
-            StaticMap(spec, feats if feats is not None else default_feats)  # validates
-            metadata["stage1.prior"] = json.dumps(check_spec(spec))
+            checked = StaticMap(spec, feats if feats is not None else default_feats).spec
+            metadata["stage1.prior"] = json.dumps(checked)
     if info is not None:
         metadata["info"] = json.dumps(info, default=str)
     _atomic_write(path, tensors, metadata, force)

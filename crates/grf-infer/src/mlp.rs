@@ -221,6 +221,13 @@ impl Mlp {
         }
     }
 
+    /// The input values written since the last [`Mlp::run`] (`in_dim` values, raw units); after
+    /// a run the buffer holds scratch.
+    #[inline]
+    pub fn input(&self) -> &[f32] {
+        &self.a[..self.sizes[0]]
+    }
+
     /// The input buffer (`in_dim` values, raw units before normalisation). Fill it completely
     /// before each [`Mlp::run`]: the forward pass reuses it as scratch.
     #[inline]

@@ -30,7 +30,7 @@ impl Stage1Net {
     /// output plus the prior, N. No allocation.
     #[inline]
     pub fn run(&mut self) -> f32 {
-        let p = self.prior.map(|p| p.eval(self.mlp.input_mut()));
+        let p = self.prior.map(|p| p.eval(self.mlp.input()));
         let y = self.mlp.run();
         match p {
             Some(p) => (y as f64 + p) as f32,

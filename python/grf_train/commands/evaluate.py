@@ -100,12 +100,9 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
         result["bridge"] = scores(br[valid], grf[valid])
         estimates["both stages"] = br[valid]
     if "contact" in cols:
-        settled = settled_stance(cols["contact"])
+        settled = stance_rows(cols, robot)[valid]
         if robot is not None:
-            away = away_from_stops(cols, robot)
-            result["stop_rows"] = int((~away[valid]).sum())
-            settled = settled & away
-        settled = settled[valid]
+            result["stop_rows"] = int((~away_from_stops(cols, robot)[valid]).sum())
         est = br[valid] if has_bridge and not stage1_only else s1[valid]
         result["settled_stance"] = scores(est[settled], grf[valid][settled])
         if (~settled).any():
@@ -116,14 +113,17 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
     return result, cols["t"][valid], grf[valid], estimates
 
 
+def clear_of(events: np.ndarray, back: int, ahead: int = 0) -> np.ndarray:
+    """Rows with no event from ``back`` rows before to ``ahead`` rows after them (inclusive)."""
+    c = np.concatenate([[0], np.cumsum(events)])
+    idx = np.arange(len(events))
+    return (c[np.minimum(idx + ahead + 1, len(events))] - c[np.maximum(idx - back, 0)]) == 0
+
+
 def settled_stance(contact: np.ndarray, after_ms: int = 100) -> np.ndarray:
     """Rows in contact with no flight in the previous ``after_ms`` rows (1 kHz): excludes
     flight phases and the landing impacts, which the 20 ms feature lags cannot resolve."""
-    flight = np.asarray(contact) < 0.5
-    c = np.concatenate([[0], np.cumsum(flight)])
-    idx = np.arange(len(flight))
-    lo = np.maximum(idx - after_ms, 0)
-    return (c[idx + 1] - c[lo]) == 0
+    return clear_of(np.asarray(contact) < 0.5, after_ms)
 
 
 #: A joint within this much of a limit of the robot file is at its stop, rad.
@@ -145,11 +145,14 @@ def away_from_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
     at = np.zeros(len(cols["q1"]), dtype=bool)
     for q, (lo, hi) in (("q1", p.hip_limits), ("q2", p.knee_limits)):
         at |= (cols[q] <= lo + STOP_MARGIN_RAD) | (cols[q] >= hi - STOP_MARGIN_RAD)
-    c = np.concatenate([[0], np.cumsum(at)])
-    idx = np.arange(len(at))
-    lo_i = np.maximum(idx - STOP_AFTER_MS, 0)
-    hi_i = np.minimum(idx + STOP_BEFORE_MS + 1, len(at))
-    return (c[hi_i] - c[lo_i]) == 0
+    return clear_of(at, STOP_AFTER_MS, STOP_BEFORE_MS)
+
+
+def stance_rows(cols: dict[str, np.ndarray], robot_spec: str | None) -> np.ndarray:
+    """The rows scored (and trained on) as settled stance: :func:`settled_stance`, and with a
+    robot spec also :func:`away_from_stops`."""
+    rows = settled_stance(cols["contact"])
+    return rows & away_from_stops(cols, robot_spec) if robot_spec is not None else rows
 
 
 def warm_rows(model: str | Path, cols: dict[str, np.ndarray]) -> np.ndarray:

@@ -157,7 +157,7 @@ def gather(args: argparse.Namespace
     """Features, targets, global run ids (runs renumbered to stay apart), sources, a
     settled-stance mask (in contact, no flight in the last 100 ms, no joint of ``--robot`` at
     its stop; all True without a ``contact`` column) and a flight mask (foot off the ground)."""
-    from grf_train.commands.evaluate import away_from_stops, settled_stance
+    from grf_train.commands.evaluate import stance_rows
 
     xs, ys, rs, ss, fs = [], [], [], [], []
     sources: list[dict] = []
@@ -176,8 +176,8 @@ def gather(args: argparse.Namespace
         _, r = np.unique(r, return_inverse=True)
         xs.append(x)
         ys.append(y)
-        ss.append((settled_stance(cols["contact"]) & away_from_stops(cols, args.robot))[rows]
-                  if "contact" in cols else np.ones(len(rows), dtype=bool))
+        ss.append(stance_rows(cols, args.robot)[rows] if "contact" in cols
+                  else np.ones(len(rows), dtype=bool))
         fs.append(cols["contact"][rows] < 0.5 if "contact" in cols
                   else np.zeros(len(rows), dtype=bool))
         rs.append(r + next_run if has_runs else np.full(len(y), -1 - len(sources)))
