@@ -72,9 +72,12 @@ def main(argv: list[str] | None = None) -> int:
             raise RuntimeError(f"grf-train simulate failed for {path}")
 
     step("train stage 1 (--quick)")
-    s1 = _call(["train-stage1", "--data", str(sim), "--out", str(out / "stage1"), "--quick"])
-    rows.append(("stage 1, held-out runs (sim)", f"{s1['val']['rmse']:.4g}", "-",
+    s1 = _call(["train-stage1", "--data", str(sim), "--out", str(out / "stage1"), "--quick",
+                "--robot", args.robot])
+    rows.append(("stage 1, held-out runs, all rows (sim)", f"{s1['val']['rmse']:.4g}", "-",
                  str(out / "stage1" / "stage1.png")))
+    rows.append(("stage 1, held-out runs, settled stance (sim)",
+                 f"{s1['val_settled_stance']['rmse']:.4g}", "-", "-"))
 
     step("train the Sim2Real bridge on the shared real data (--quick)")
     br = _call(["train-bridge", "--data", str(SIM2REAL), "--out", str(out / "bridge"),

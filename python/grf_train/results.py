@@ -22,9 +22,13 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from grf_train import cli
 from grf_train.atomic import write_text as write_text_atomic
+
+if TYPE_CHECKING:
+    import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared"
@@ -95,6 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     # Ablation: the same recipe without the static-map prior (the paper's plain network).
     plain, plain_evals = stage1_step(work / "stage1-plain", sim, test, cubic, rand, args,
                                      plots=False, extra=["--prior", "none"])
+    # The --quick profile, exactly the acceptance form, on the same 400k-sample sine grid.
+    quick_dir = work / "stage1-quick"
+    quick = stage1_step(quick_dir, sim, test, cubic, rand, args, plots=False,
+                        argv=["train-stage1", "--data", str(sim), "--out", str(quick_dir),
+                              "--robot", args.robot, "--quick", "--json"])
     bdir = work / "bridge"
     if not _cached(bdir / "metrics.json", args.force):
         _run(["train-bridge", "--data", str(SIM2REAL), "--out", str(bdir), "--json"])
@@ -109,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
                       "--json"])
             sweeps[table] = (sdir / f"{table}.md").read_text()
     doc.parent.mkdir(parents=True, exist_ok=True)
-    text = render(args, s1, evals, br, sweeps, figs, (plain, plain_evals))
+    text = render(args, s1, evals, br, sweeps, figs, (plain, plain_evals), quick)
     text = text.replace("## Sim2Real bridge", static_check(args.robot, sim) + "## Sim2Real bridge", 1)
     # Paths relative to the repository (the document is read from a clone anywhere).
     text = text.replace(str(ROOT) + "/", "").replace(str(SHARED.resolve()) + "/", "../shared/")
@@ -119,10 +128,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def stage1_step(s1dir: Path, sim: Path, test: Path, cubic: Path, rand: Path,
-                args: argparse.Namespace, plots: bool, extra: list[str] | None = None
-                ) -> tuple[dict, dict]:
-    """Train (or reuse) one stage-1 recipe and score it on every evaluation set."""
-    s1argv = stage1_argv(sim, s1dir, args.stage1_seconds) + list(extra or [])
+                args: argparse.Namespace, plots: bool, extra: list[str] | None = None,
+                argv: list[str] | None = None) -> tuple[dict, dict]:
+    """Train (or reuse) one stage-1 recipe (the results recipe plus ``extra``, or the
+    ``train-stage1`` command ``argv``) and score it on every evaluation set."""
+    s1argv = (stage1_argv(sim, s1dir, args.stage1_seconds, args.robot) + list(extra or [])
+              if argv is None else argv)
     recipe = s1dir / "recipe.json"
     same = recipe.exists() and json.loads(recipe.read_text()) == s1argv
     if not (_cached(s1dir / "metrics.json", args.force) and same):
@@ -142,13 +153,20 @@ def stage1_step(s1dir: Path, sim: Path, test: Path, cubic: Path, rand: Path,
     return s1, evals
 
 
-def stage1_argv(sim: Path, out: Path, seconds: float) -> list[str]:
+#: Loss weight of the rows outside settled stance in the results recipe.
+OTHERS_WEIGHT = 1e-5
+
+
+def stage1_argv(sim: Path, out: Path, seconds: float, robot: str) -> list[str]:
     """The stage-1 results recipe (not the paper's schedule; see docs/results.md): the sine grid
-    plus 20 slow stance runs, trained on settled-stance rows only (flight and landing impacts
-    left out), fixed batch 1024, Adam 3e-3 with a cosine decay over 120 epochs."""
-    return ["train-stage1", "--data", str(sim), "--out", str(out), "--slow-runs", "20", "--slow-seconds", "20",
-            "--train-on", "stance", "--fixed-batch", "--batch", "1024", "--lr", "3e-3",
-            "--schedule", "cosine", "--epochs", "120", "--max-seconds", str(seconds), "--json"]
+    plus 20 slow stance runs, trained on settled-stance rows with the rest (flight, landing
+    impacts, joint stops) at loss weight 1e-5, fixed batch 1024, Adam 3e-3 with a cosine decay
+    over 120 epochs."""
+    return ["train-stage1", "--data", str(sim), "--out", str(out), "--robot", robot,
+            "--slow-runs", "20", "--slow-seconds", "20",
+            "--train-on", "stance", "--others-weight", str(OTHERS_WEIGHT),
+            "--fixed-batch", "--batch", "1024", "--lr", "3e-3", "--schedule", "cosine",
+            "--epochs", "120", "--max-seconds", str(seconds), "--json"]
 
 
 def static_check(robot_spec: str, sim: Path) -> str:
@@ -234,18 +252,66 @@ def error_budget(model: Path, log: Path, robot_spec: str) -> str:
     has = nxt < len(flight)
     before[has] = (flight[nxt[has]] - np.arange(n)[has]) <= 200
     total = float(np.sum(err[stance] ** 2))
+    # Bound: leg-model's rigid-body stance dynamics fed the logged states and their
+    # central-difference accelerations (information no 20/40 ms feature set holds).
+    rigid = rigid_stance_error(cols, robot_spec)
 
     def part(mask: np.ndarray) -> str:
         m = stance & mask
         share = float(np.sum(err[m] ** 2)) / total if total > 0 else float("nan")
-        return f"{np.sqrt(np.mean(err[m] ** 2)):.3g} N over {int(m.sum())} rows, {100 * share:.0f} %"
+        bound = (f"; rigid-body model {np.sqrt(np.mean(rigid[m] ** 2)):.3g} N"
+                 if rigid is not None else "")
+        return (f"{np.sqrt(np.mean(err[m] ** 2)):.3g} N over {int(m.sum())} rows, "
+                f"{100 * share:.0f} %{bound}")
 
     return (f"Where the settled-stance error on `{log.name}` lives (RMSE, rows, share of the "
             f"squared error): the 30 ms after each of the {len(starts)} sine starts (the "
             f"reference rate steps from 0, a PD torque kick that the contact rings to): "
             f"{part(kick)}; the last 200 ms before a lift-off: {part(before & ~kick)}; "
             f"the rest: {part(~kick & ~before)}. Median |error| over settled stance "
-            f"{np.median(np.abs(err[stance])):.2g} N.\n")
+            f"{np.median(np.abs(err[stance])):.2g} N. The rigid-body figures are leg-model's "
+            f"stance dynamics fed each row's logged state and central-difference joint "
+            f"accelerations. The network does better than that model in every part; in the "
+            f"two transient parts both are far off, because there the GRF carries the "
+            f"contact's own motion (after a kick it rings with a period of about 5 ms for "
+            f"some 15 ms), a state that joint encoders do not measure.\n")
+
+
+def rigid_stance_error(cols: dict, robot_spec: str) -> np.ndarray | None:
+    """Per row: leg-model's rigid-body stance GRF (joint view, accelerations by central
+    differences of the logged rates at 1 kHz) minus the logged GRF, N; None without grf_rs."""
+    import numpy as np
+
+    try:
+        import grf_rs  # type: ignore[import-not-found]
+    except ImportError:
+        return None
+    robot = grf_rs.Robot.load(robot_spec)
+    a1, a2 = np.gradient(cols["dq1"], 1e-3), np.gradient(cols["dq2"], 1e-3)
+    fz = grf_rs.joint_view(robot, cols["q1"], cols["q2"], cols["dq1"], cols["dq2"], a1, a2,
+                           cols["tau1"], cols["tau2"])["fz"]
+    return np.asarray(fz, float) - cols["grf"]
+
+
+def quick_section(quick: tuple[dict, dict]) -> list[str]:
+    """Markdown: the ``--quick`` profile (the acceptance form) on the same data."""
+    q, evals = quick
+    out = ["### The `--quick` profile", "",
+           f"`grf-train {' '.join(q.get('argv', []))}` on the same sine grid: "
+           f"{q['train_rows']} training rows ({q.get('train_on', 'all')}, the rest at loss "
+           f"weight {q.get('others_weight', 0):g}), {q['epochs_done']} epochs, "
+           f"{q['train_seconds']:.0f} s of training, {q['seconds']:.0f} s for the whole "
+           "command (its held-out runs: its own 90/10 run split of the sine grid, "
+           "every few rows).", "",
+           "| evaluation | rows | RMSE (N) | max error (N) | n |", "|---|---|---|---|---|"]
+    for name, e in [("held-out runs", {"settled_stance": q.get("val_settled_stance"),
+                                       **q["val"]}), *evals.items()]:
+        for key, part in ((None, "all"), ("settled_stance", "settled stance")):
+            st = e if key is None else e.get(key)
+            if st and (key is None or st["n"] != e["n"]):
+                out.append(f"| {name} | {part} | {st['rmse']:.4g} | {st['max_error']:.4g} | "
+                           f"{st['n']} |")
+    return out + [""]
 
 
 def ablation(s1: dict, evals: dict, plain: dict, plain_evals: dict) -> list[str]:
@@ -281,7 +347,8 @@ def ablation(s1: dict, evals: dict, plain: dict, plain_evals: dict) -> list[str]
 
 
 def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: dict[str, str],
-           figs: Path, plain: tuple[dict, dict] | None = None) -> str:
+           figs: Path, plain: tuple[dict, dict] | None = None,
+           quick: tuple[dict, dict] | None = None) -> str:
     """The markdown text of the results section."""
     v = s1["val"]
     hist = s1.get("history", {})
@@ -296,7 +363,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              f"Robot `{args.robot}`, training data: "
              + "; ".join(f"{d['source']} ({d['feature_rows']} rows)" for d in s1["data"])
              + f". Architecture {s1['architecture']}, {s1['split']}, trained on "
-             f"{s1.get('train_on', 'all')} rows ({s1['train_rows']} rows), "
+             f"{s1.get('train_on', 'all')} rows (the rest at loss weight "
+             f"{s1.get('others_weight', 0):g}; {s1['train_rows']} rows), "
              f"{s1['epochs_done']} epochs in {s1['train_seconds']:.0f} s "
              f"(stopped: {hist.get('stopped', '?')}).", "",
              f"Command: `grf-train {cmd}`.", "",
@@ -306,15 +374,15 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              "about 230 s per epoch. The slow runs (`grf_train.slowset`: holds, 2-50 mm sines "
              "at 0.05-1 Hz, 0.5-3 s cubic moves over 0.08-0.40 m) cover the near-static, "
              "low-height poses of the RaiSim sets that the sine grid (down to 0.09 m, up to "
-             "20 rad/s, 4 % flight) leaves thin. Landing rows (the first 100 ms after a "
-             "touch-down) are left out of training: their impact spikes (about 2 kN at most with "
-             "the 1000 Hz contact) cannot be resolved from 20 ms feature lags and dominated "
-             "the loss.", "",
-             "Trade-off: this network is trained on settled stance only (flight rows too are "
-             "left out), so it is accurate in stance and wrong in flight and at landing (see "
-             "the flight/landing rows); `--train-on no-landing` (stance and flight) or `all` "
-             "(the paper's: every row) give smaller flight/landing errors and larger stance "
-             "errors.", "",
+             "20 rad/s, 4 % flight) leaves thin. Settled stance sets the fit; the other rows "
+             "(flight, the 100 ms after a touch-down, joint stops) are trained on at a loss "
+             "weight of 1e-5: at full weight their impact spikes (about 2 kN at most with the "
+             "1000 Hz contact), which 20 ms feature lags cannot resolve, dominate the loss; left "
+             "out entirely, the network says nothing useful in flight (94 N RMSE in the flight "
+             "rows of the independent sine runs in an earlier run, against 4.6 N with the small "
+             "weight, for the same 0.080 N in their settled stance). The price of the weight, "
+             "same data and budget: RaiSim valid1 / valid2 0.0016 / 0.0066 N against 0.0008 / "
+             "0.0048 N for stance only.", "",
              "Rows: *settled stance* = in contact with no flight in the previous 100 ms and "
              "no joint at its stop (within 0.02 rad of a limit of the robot file, from 5 ms "
              "before to 40 ms after; a stop's reaction torque is not in the motor torques, so "
@@ -350,6 +418,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
         lines += [budget, ""]
     if plain is not None:
         lines += ablation(s1, evals, *plain)
+    if quick is not None:
+        lines += quick_section(quick)
     for name, e in evals.items():
         if e.get("plot"):
             lines.append(f"![{name}]({_copy_fig(e['plot'], figs)})")

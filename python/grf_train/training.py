@@ -91,11 +91,13 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
         checkpoint_path: str | Path | None = None, progress: bool = True,
         desc: str = "train", on_epoch: Callable[[int, MLP], None] | None = None,
         resume: dict | None = None, stage: str = "stage1",
-        features: dict | None = None, prior: dict | None = None) -> History:
+        features: dict | None = None, prior: dict | None = None,
+        w_train: torch.Tensor | None = None) -> History:
     """Train ``model`` in place; on return it holds the best-validation weights.
 
     Normalisation must be set on the model beforehand. The loss is the MSE of the normalised
-    output. Without validation data the last epoch is kept. The checkpoint follows
+    output; with ``w_train`` (one non-negative weight per training row) each batch's loss is the
+    weighted mean of the squared errors. Without validation data the last epoch is kept. The checkpoint follows
     ``grf-ckpt/1`` (``grf_train.weights``): ``stage`` holds the best weights so far, so
     ``grf-train export --checkpoint`` can use it after an interrupt; the rest resumes training.
     With a stage-1 ``prior`` spec (``grf_train.prior``), ``y_*`` are the residuals the network
@@ -112,6 +114,9 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
     n = len(x_train)
     if n == 0:
         raise ValueError("no training rows")
+    if w_train is not None and (len(w_train) != n or bool((w_train < 0).any())
+                                or not bool(torch.isfinite(w_train).all())):
+        raise ValueError("w_train needs one finite, non-negative weight per training row")
     batch = min(cfg.batch, n)
     steps_per_epoch = math.ceil(n / batch)
     sched: torch.optim.lr_scheduler.LRScheduler | None = None
@@ -152,7 +157,12 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
         for i in range(0, n, batch):
             idx = perm[i:i + batch]
             pred = model.forward_normalised(xn_all[idx])
-            loss = (pred - yn_all[idx]).pow(2).mean()
+            sq = (pred - yn_all[idx]).pow(2)
+            if w_train is None:
+                loss = sq.mean()
+            else:
+                w = w_train[idx]
+                loss = (w * sq).sum() / w.sum().clamp_min(1e-12)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

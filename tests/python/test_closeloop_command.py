@@ -54,3 +54,18 @@ def test_bad_input_names_the_problem(tmp_path: Path) -> None:
     np.savetxt(nan, rows, delimiter=",", header="t,q1,q2,dq1,dq2,tau1,tau2,grf", comments="")
     p = run("--measured", str(nan), "--out", str(tmp_path / "o"))
     assert p.returncode == 1 and "row 4" in p.stderr and "grf" in p.stderr
+
+
+def test_retrain_keeps_stdout_one_json_object_and_trains_on_stance(tmp_path: Path) -> None:
+    log = testdata.make_log(tmp_path / "log.csv", {"knee_coulomb": 0.3}, seconds=20.0, seed=5)
+    out = tmp_path / "out"
+    p = run("--measured", str(log), "--robot", "default", "--out", str(out), "--json",
+            "--bootstrap", "20", "--retrain")
+    assert p.returncode == 0, p.stderr
+    report = json.loads(p.stdout)  # the stage-1 trainings print to stderr, not here
+    header = (out / "train_before.csv").read_text().splitlines()[0].split(",")
+    assert "contact" in header and "run" in header
+    trained = json.loads((out / "stage1_after" / "metrics.json").read_text())
+    assert trained["train_on"] == "stance"
+    s1 = report["stage1"]
+    assert s1["after"]["stage1"]["rmse"] < s1["before"]["stage1"]["rmse"]

@@ -33,3 +33,50 @@ def test_settled_stance_waits_after_landing() -> None:
     contact[100:150] = 0
     s = settled_stance(contact, after_ms=100)
     assert not s[100:250].any() and s[250:].all() and s[:100].all()
+
+
+def test_zero_weight_rows_do_not_move_the_fit() -> None:
+    import torch
+    from grf_train.models import MLP
+    from grf_train.training import TrainConfig, fit, predict
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(2000, 3, generator=g)
+    y = x.sum(dim=1)
+    bad = torch.arange(2000) % 10 == 0
+    y_corrupt = torch.where(bad, torch.full_like(y, 1e4), y)
+    cfg = TrainConfig(epochs=30, lr=1e-2, batch=100, adaptive=False)
+    scores = {}
+    for name, w in (("weighted", (~bad).float()), ("plain", None)):
+        torch.manual_seed(0)
+        m = MLP(3, [16, 16], "swish")
+        m.set_normalisation(x[~bad], y[~bad])
+        fit(m, x, y_corrupt, None, None, cfg, progress=False, w_train=w)
+        err = predict(m, x[~bad]) - y[~bad].double().numpy()
+        scores[name] = float(np.sqrt(np.mean(err ** 2)))
+    assert scores["weighted"] < 0.05  # the corrupted rows had no say
+    assert scores["plain"] > 10 * scores["weighted"]
+    with pytest.raises(ValueError, match="w_train"):
+        fit(MLP(3, [4], "swish"), x, y, None, None, cfg, progress=False,
+            w_train=-torch.ones(2000))
+
+
+def test_quick_profile_trains_on_stance_with_the_rest_down_weighted() -> None:
+    import argparse
+
+    from grf_train.commands import train_stage1 as ts
+
+    p = argparse.ArgumentParser()
+    ts.add_arguments(p)
+    quick = p.parse_args(["--out", "x", "--quick"])
+    ts.resolve_profile(quick)
+    assert (quick.train_on, quick.others_weight) == ("stance", ts.QUICK_OTHERS_WEIGHT)
+    cfg = ts.config_from_args(quick)
+    assert not cfg.adaptive and cfg.schedule == "cosine" and cfg.batch == ts.QUICK_BATCH
+    plain = p.parse_args(["--out", "x"])
+    ts.resolve_profile(plain)
+    assert (plain.train_on, plain.others_weight) == ("all", 0.0)
+    assert ts.config_from_args(plain).adaptive  # the paper's Algorithm 1 stays the default
+    mine = p.parse_args(["--out", "x", "--quick", "--train-on", "all"])
+    ts.resolve_profile(mine)
+    assert mine.train_on == "all"

@@ -3,7 +3,10 @@
 Features as in ``docs/weights-format.md`` (q1, q2, dq1, dq2 at t, t-20 ms, t-40 ms; tau1, tau2
 at t), never crossing run boundaries. Split 90/10 by run (by time when the log has no run ids).
 MLP 14 -> linear layers of nodes -> 1, input/output normalisation, Adam with the paper's
-adaptive batch size (Algorithm 1) or a fixed batch. Writes ``DIR/stage1.safetensors``,
+adaptive batch size (Algorithm 1) or a fixed batch. ``--train-on stance`` fits settled stance;
+``--others-weight`` keeps the other rows (flight, landings, stops) in the loss at a small
+weight so the estimate stays bounded in flight. ``--quick`` is a fixed-batch cosine profile of
+about 30 s on settled stance with the rest at weight 1e-4. Writes ``DIR/stage1.safetensors``,
 ``DIR/metrics.json``, ``DIR/checkpoint.pt`` (each epoch, atomically) and ``DIR/stage1.png``.
 """
 
@@ -32,9 +35,16 @@ from grf_train.training import TrainConfig, atomic_write_text, fit, model_from_c
 NAME = "train-stage1"
 HELP = "train the stage-1 GRF network on simulated logs (adaptive batch, split by run)"
 
-QUICK_TRAIN_ROWS = 40_000
-QUICK_EPOCHS = 12
+#: The ``--quick`` profile: training rows (random subset), epochs, wall budget (s), fixed batch,
+#: peak learning rate (cosine decay), validation rows, and the loss weight of the rows outside
+#: settled stance (flight, landings, stops).
+QUICK_TRAIN_ROWS = 200_000
+QUICK_EPOCHS = 30
 QUICK_SECONDS = 70.0
+QUICK_BATCH = 512
+QUICK_LR = 3e-3
+QUICK_VAL_ROWS = 20_000
+QUICK_OTHERS_WEIGHT = 1e-4
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,21 +74,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-rows", type=int, default=0,
                         help="at most this many training rows (random subset; 0: all)")
     parser.add_argument("--patience", type=int, default=0)
-    parser.add_argument("--train-on", choices=["all", "stance", "no-landing"], default="all",
-                        help="rows to train on and select the best epoch by: all; stance = "
+    parser.add_argument("--train-on", choices=["all", "stance", "no-landing"], default=None,
+                        help="rows to train on and select the best epoch by (default all; "
+                        "stance with --quick): all; stance = "
                         "settled stance only (in contact, no flight in the last 100 ms, no joint "
                         "of --robot at its stop); "
                         "no-landing = settled stance and flight, without the first 100 ms "
                         "after each touch-down (impacts the 20 ms lags cannot resolve). "
                         "Scores are always reported on all held-out rows too")
+    parser.add_argument("--others-weight", type=float, default=None,
+                        help="with --train-on stance|no-landing: also train on the rows it leaves "
+                        "out, with this loss weight (0: leave them out; default 0, "
+                        f"{QUICK_OTHERS_WEIGHT:g} with --quick), so flight estimates stay "
+                        "bounded while settled stance sets the fit")
     parser.add_argument("--prior", choices=["static-map", "none"], default="static-map",
                         help="static-map: the network learns the GRF minus the static stance "
                         "map -J^-T tau of --robot's geometry (grf_train.prior), which is added "
                         "back in the exported model; none: the paper's plain network")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true",
-                        help=f"small data ({QUICK_TRAIN_ROWS} rows), {QUICK_EPOCHS} epochs, "
-                        f"<= {QUICK_SECONDS:.0f} s of training")
+                        help=f"small data (<= {QUICK_TRAIN_ROWS} rows), {QUICK_EPOCHS} epochs "
+                        f"of fixed batch {QUICK_BATCH} with a cosine decay from {QUICK_LR:g}, "
+                        f"<= {QUICK_SECONDS:.0f} s of training; unless given, --train-on stance "
+                        f"--others-weight {QUICK_OTHERS_WEIGHT:g}")
     parser.add_argument("--randomize", default="",
                         help="domain randomisation: simulate extra data with effects drawn "
                         "uniformly, e.g. knee_coulomb=0..0.5,hip_viscous=0..0.02")
@@ -244,9 +262,20 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     if args.quick:
         cfg.epochs = min(cfg.epochs, QUICK_EPOCHS)
         cfg.max_seconds = QUICK_SECONDS if cfg.max_seconds <= 0 else cfg.max_seconds
-        cfg.batch = max(cfg.batch, 64)
-        cfg.lr = max(cfg.lr, 3e-3)
+        cfg.batch = max(cfg.batch, QUICK_BATCH)
+        cfg.lr = max(cfg.lr, QUICK_LR)
+        cfg.adaptive = False
+        cfg.schedule = "cosine"
     return cfg
+
+
+def resolve_profile(args: argparse.Namespace) -> None:
+    """Fill the row-selection options left unset: the ``--quick`` profile trains on settled
+    stance with the other rows at a small weight; otherwise all rows."""
+    if args.train_on is None:
+        args.train_on = "stance" if args.quick else "all"
+    if args.others_weight is None:
+        args.others_weight = QUICK_OTHERS_WEIGHT if args.quick else 0.0
 
 
 def make_prior(args: argparse.Namespace) -> StaticMap | None:
@@ -278,6 +307,7 @@ def run(args: argparse.Namespace) -> int:
     if args.layers < 1 or args.nodes < 1:
         raise ValueError("--layers and --nodes must be positive")
     t_start = time.perf_counter()
+    resolve_profile(args)
     torch.set_num_threads(max(1, args.threads))
     x, y, runs, sources, settled, flight = gather(args)
     i_tr, i_va, how = split(runs, args.val_fraction, args.seed)
@@ -287,13 +317,20 @@ def run(args: argparse.Namespace) -> int:
     if max_rows and len(i_tr) > max_rows:
         rng = np.random.default_rng(args.seed)
         i_tr = np.sort(rng.choice(i_tr, size=max_rows, replace=False))
-    if args.quick and len(i_va) > QUICK_TRAIN_ROWS // 2:
-        i_va = i_va[:: max(1, len(i_va) // (QUICK_TRAIN_ROWS // 2))]
+    if args.quick and len(i_va) > QUICK_VAL_ROWS:
+        i_va = i_va[:: max(1, len(i_va) // QUICK_VAL_ROWS)]
     i_va_all = i_va
+    w_tr = None
+    if not 0.0 <= args.others_weight <= 1.0:
+        raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     if args.train_on != "all":
         keep = settled if args.train_on == "stance" else settled | flight
-        i_tr, i_va = i_tr[keep[i_tr]], i_va[keep[i_va]]
-        if len(i_tr) == 0 or len(i_va) == 0:
+        i_va = i_va[keep[i_va]]
+        if args.others_weight > 0:
+            w_tr = torch.tensor(np.where(keep[i_tr], 1.0, args.others_weight), dtype=torch.float32)
+        else:
+            i_tr = i_tr[keep[i_tr]]
+        if not keep[i_tr].any() or len(i_va) == 0:
             raise ValueError(f"--train-on {args.train_on}: no rows left (needs a contact column)")
     cfg = config_from_args(args)
     xt = torch.tensor(x, dtype=torch.float32)
@@ -320,7 +357,7 @@ def run(args: argparse.Namespace) -> int:
         hist = fit(model, xt[i_tr], yt[i_tr], xt[i_va], yt[i_va], cfg, ckpt_path,
                    progress=not args.json or sys.stderr.isatty(), desc="stage 1",
                    resume=resume, features=weights.STAGE1_FEATURES,
-                   prior=prior.spec if prior is not None else None)
+                   prior=prior.spec if prior is not None else None, w_train=w_tr)
     except KeyboardInterrupt:
         if ckpt_path.exists():
             ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
@@ -338,7 +375,8 @@ def run(args: argparse.Namespace) -> int:
     sv = settled[i_va]
     metrics.update({"val": s_va, "val_settled_stance": scores(pv[sv], y[i_va][sv]),
                     "val_flight_landing": scores(pv[~sv], y[i_va][~sv]) if (~sv).any() else None,
-                    "train_on": args.train_on, "prior": prior.spec if prior else None,
+                    "train_on": args.train_on, "others_weight": args.others_weight,
+                    "prior": prior.spec if prior else None,
                     "history": hist.to_dict(),
                     "train_seconds": hist.seconds,
                     "seconds": time.perf_counter() - t_start,
