@@ -26,6 +26,13 @@ models trained on the rows before it), never on the test part: the linear skip, 
 response drifts, and the first motions mislead the later ones) lowered the validation MSE
 from 1.19 to 0.80 N^2 (4 seeds); Huber loss, input noise, dropout, tanh, wider or shallower
 members, 8 seeds, early stopping and a lower learning rate did not help there.
+
+Those comparisons were one ensemble each, and the seeds alone move a 4-member ensemble's
+validation MSE over 0.89-1.06 N^2 (four disjoint groups of seeds 100-115; :func:`seed_spread`
+measures the same on the test part), so differences below about 0.1 N^2 are not resolved.
+Weighting the training rows by recency (half-life of half the training span, against the
+drift that :func:`rest_drift` measures) lowered the validation MSE on three seed sets (mean
+0.95 -> 0.80 N^2) but not the test MSE (1.10 / 1.09 -> 1.07 / 1.16 on two), and is not used.
 """
 
 from __future__ import annotations
@@ -272,3 +279,70 @@ def random_split(n: int, seed: int, fractions: tuple[float, float] = (0.8, 0.1)
     a = int(fractions[0] * n)
     b = int((fractions[0] + fractions[1]) * n)
     return perm[:a], perm[a:b], perm[b:]
+
+
+def seed_spread(x: np.ndarray, y: np.ndarray, recipe: BridgeRecipe, members: int = 16,
+                group: int = 4, first_seed: int = 100, jobs: int = 1) -> dict:
+    """How much the contiguous test MSE moves with the seeds alone (N^2).
+
+    Trains ``members`` single networks of ``recipe`` (seeds ``first_seed``...) on the contiguous
+    training part (the same cuts as ``train-bridge``, no validation part) and scores on the test
+    part: each single network, disjoint averages of ``group`` of them (the deployed ensemble's
+    size), and the average of all. Returns those MSEs and the wall time.
+    """
+    t0 = time.perf_counter()
+    c1, c2 = contiguous_cuts(x)
+    h0 = head_cut(x, recipe.drop_head, c1)
+    w_tr, t_tr, _ = windows(x, y, [(h0, c2)], recipe.count, recipe.interval_ms)
+    w_te, t_te, _ = windows(x, y, [(c2, len(x))], recipe.count, recipe.interval_ms)
+    if len(w_tr) == 0 or len(w_te) == 0:
+        raise ValueError("too few rows for a contiguous train and test part")
+    preds = []
+    for k in range(members):
+        single = BridgeRecipe(**{**recipe.to_dict(), "hidden": recipe.hidden, "ensemble": 1,
+                                 "seed": first_seed + k})
+        model, _, _ = train_bridge(w_tr, t_tr, w_te[:0], t_te[:0], single, jobs)
+        preds.append(evaluate_windows(model, w_te, t_te)[1])
+    p = np.asarray(preds)
+
+    def mse(q: np.ndarray) -> float:
+        return float(np.mean((q - t_te) ** 2))
+
+    groups = [mse(p[i:i + group].mean(axis=0)) for i in range(0, members - group + 1, group)]
+    return {"members": members, "group": group, "single": [mse(q) for q in p],
+            "groups": groups, "all": mse(p.mean(axis=0)), "seconds": time.perf_counter() - t0}
+
+
+def rest_drift(x: np.ndarray, y: np.ndarray, flat_ms: int = 300, flat_n: float = 0.5,
+               min_ms: int = 200) -> dict:
+    """The measured force at rest against the stage-1 rest level, over time.
+
+    Rests: rows where the stage-1 value has moved less than ``flat_n`` N over the last
+    ``flat_ms`` rows, in runs of at least ``min_ms`` rows (1 kHz). A line ``y = a x + b`` through
+    the rest means leaves a residual per rest; its trend over time (least-squares slope, N/s,
+    and Spearman's rank correlation with its p-value) shows a drift that no window of stage-1
+    outputs can see. Returns ``{"times_s", "residuals_n", "slope_n_per_s", "spearman",
+    "p_value", "line"}``.
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.stats import spearmanr
+
+    if len(x) <= flat_ms:
+        raise ValueError(f"{len(x)} rows: too few to find rests of {flat_ms} ms")
+    v = sliding_window_view(x, flat_ms)
+    rest = np.zeros(len(x), dtype=bool)
+    rest[flat_ms - 1:] = (v.max(axis=1) - v.min(axis=1)) < flat_n
+    edges = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
+    spans = [(a, b) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1),
+                                    strict=True) if b - a >= min_ms]
+    if len(spans) < 3:
+        raise ValueError(f"{len(spans)} rests found: too few for a trend")
+    t = np.array([a / 1000.0 for a, _ in spans])
+    xm = np.array([x[a:b].mean() for a, b in spans])
+    ym = np.array([y[a:b].mean() for a, b in spans])
+    a_, b_ = np.polyfit(xm, ym, 1)
+    res = ym - (a_ * xm + b_)
+    rho, p = spearmanr(t, res)
+    return {"times_s": t.tolist(), "residuals_n": res.tolist(),
+            "slope_n_per_s": float(np.polyfit(t, res, 1)[0]), "spearman": float(rho),
+            "p_value": float(p), "line": [float(a_), float(b_)]}

@@ -108,6 +108,19 @@ def main(argv: list[str] | None = None) -> int:
     if not _cached(bdir / "metrics.json", args.force):
         _run(["train-bridge", "--data", str(SIM2REAL), "--out", str(bdir), "--json"])
     br = json.loads((bdir / "metrics.json").read_text())
+    spread_path = bdir / "seed-spread.json"
+    if not _cached(spread_path, args.force):
+        from grf_train.bridge import BridgeRecipe, seed_spread
+        from grf_train.data import read_sim2real
+
+        print("$ bridge seed spread (16 single networks on the contiguous split)", flush=True)
+        spread_path.write_text(json.dumps(seed_spread(*read_sim2real(SIM2REAL),
+                                                      BridgeRecipe())) + "\n")
+    br["seed_spread"] = json.loads(spread_path.read_text())
+    from grf_train.bridge import rest_drift
+    from grf_train.data import read_sim2real
+
+    br["rest_drift"] = rest_drift(*read_sim2real(SIM2REAL))
     sweeps: dict[str, str] = {}
     if not args.skip_sweeps:
         for table, extra in (("table5", []), ("table4", ["--data", str(sim)])):
@@ -439,8 +452,36 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
               f"{c['naive_test']['r2']:.4f} | {c['naive_test']['rmse']:.4g} | "
               f"{c['naive_test']['n']} |",
               "| paper (20 x 20 ms, split not stated) | 0.9949 | | | |", "",
-              f"Training wall time (all three fits): {br['seconds']:.0f} s.", "",
-              f"![bridge]({_copy_fig(br['plot'], figs)})", ""]
+              f"Training wall time (all three fits): {br['seconds']:.0f} s.", ""]
+    sp = br.get("seed_spread")
+    if sp:
+        import numpy as np
+
+        lines += [f"Seed spread (`grf_train.bridge.seed_spread`, {sp['seconds']:.0f} s): "
+                  f"{sp['members']} single networks of this recipe with other seeds, same "
+                  f"contiguous split: MSE {np.mean(sp['single']):.3f} +- "
+                  f"{np.std(sp['single']):.3f} N^2 each; averaged {sp['group']} at a time "
+                  "(the deployed ensemble's size): "
+                  + ", ".join(f"{g:.3f}" for g in sp["groups"])
+                  + f"; all {sp['members']} averaged: {sp['all']:.3f}. The seed-0 ensemble "
+                  "above is one draw from that spread, so recipe differences smaller than the "
+                  "spread are not resolved by one run.", ""]
+    dr = br.get("rest_drift")
+    if dr:
+        lines += [f"Drift (`grf_train.bridge.rest_drift`): at the {len(dr['times_s'])} rests "
+                  "of the head, the load cell's force against the stage-1 rest level leaves "
+                  f"residuals of {min(dr['residuals_n']):+.2f} to "
+                  f"{max(dr['residuals_n']):+.2f} N around one line, and they fall with time: "
+                  f"{dr['slope_n_per_s'] * 100:+.2f} N per 100 s (Spearman "
+                  f"{dr['spearman']:+.2f}, p = {dr['p_value']:.1g}). The robot's force for a "
+                  "given stage-1 estimate drifts over the session (motor heating would do "
+                  "this: a warmer motor gives less torque per amp than the torque reading "
+                  "assumes; the data has no temperature column to check). A window of "
+                  "stage-1 outputs cannot see a drift, which is one reason the contiguous "
+                  "test part, the latest rows, scores worse than the validation part and the "
+                  "random split; on rows recorded later than the head the bias would grow "
+                  "unless the drift settles.", ""]
+    lines += [f"![bridge]({_copy_fig(br['plot'], figs)})", ""]
     for table, md in sweeps.items():
         title = "Table 4: stage-1 architectures" if table == "table4" else \
             "Table 5: bridge inputs"

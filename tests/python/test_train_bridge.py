@@ -99,3 +99,47 @@ def test_skip_recipe_trains_and_runs_in_the_engine(tmp_path: Path) -> None:
     rust = est.bridge_series(x)
     span = (count - 1) * interval
     assert np.max(np.abs(rust[span:] - pred)) < 1e-4
+
+
+def _moves_and_rests(seconds: int, drift_per_s: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """1 kHz stage-1 series: 2 s sine moves between 1.5 s rests at varying levels, and a
+    measured force ``0.4 x + 20`` that drifts by ``drift_per_s``."""
+    rng = np.random.default_rng(seed)
+    xs = []
+    while sum(len(s) for s in xs) < seconds * 1000:
+        level = 45 + rng.uniform(-3, 3)
+        xs.append(level + 8 * np.sin(np.linspace(0, 4 * np.pi, 2000)))
+        xs.append(np.full(1500, level))
+    x = np.concatenate(xs)[: seconds * 1000]
+    t = np.arange(len(x)) / 1000.0
+    y = 0.4 * x + 20 + drift_per_s * t + rng.normal(0, 0.02, len(x))
+    return x, y
+
+
+def test_rest_drift_finds_a_drift_and_no_drift_where_none_is() -> None:
+    from grf_train.bridge import rest_drift
+
+    x, y = _moves_and_rests(120, -0.02, 0)
+    d = rest_drift(x, y)
+    assert len(d["times_s"]) >= 20
+    assert d["slope_n_per_s"] == pytest.approx(-0.02, rel=0.15)
+    assert d["spearman"] < -0.9 and d["p_value"] < 1e-3
+    flat = rest_drift(*_moves_and_rests(120, 0.0, 1))
+    assert abs(flat["slope_n_per_s"]) < 0.002 and flat["p_value"] > 1e-3
+    with pytest.raises(ValueError, match="rests"):
+        rest_drift(np.sin(np.arange(5000) / 50.0), np.zeros(5000))
+
+
+def test_seed_spread_scores_singles_groups_and_their_average() -> None:
+    from grf_train.bridge import seed_spread
+
+    x, y = _moves_and_rests(40, 0.0, 2)
+    y = y + 0.5 * np.sin(np.arange(len(x)) / 37.0)  # something for the networks to miss
+    recipe = BridgeRecipe(count=5, interval_ms=5, hidden=(4, 4), epochs=2, batch=512,
+                          drop_head=0.0)
+    sp = seed_spread(x, y, recipe, members=4, group=2)
+    assert len(sp["single"]) == 4 and len(sp["groups"]) == 2
+    assert len(set(np.round(sp["single"], 9))) == 4  # the seeds differ
+    # the average of networks never scores worse than their mean score (Jensen)
+    assert sp["all"] <= float(np.mean(sp["single"])) + 1e-12
+    assert all(g <= max(sp["single"]) for g in sp["groups"])
