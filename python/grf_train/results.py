@@ -324,6 +324,13 @@ def quick_section(quick: tuple[dict, dict]) -> list[str]:
             if st and (key is None or st["n"] != e["n"]):
                 out.append(f"| {name} | {part} | {st['rmse']:.4g} | {st['max_error']:.4g} | "
                            f"{st['n']} |")
+    met = [name for name, bound in (("cubic", 0.01), ("raisim-valid1", 0.05),
+                                    ("raisim-valid2", 0.05))
+           if name in evals and evals[name]["rmse"] < bound]
+    if met:
+        out += ["", f"Targets this profile reaches in {q['seconds']:.0f} s: "
+                + ", ".join(f"{m} ({evals[m]['rmse']:.2g} N, target "
+                            f"< {0.01 if m == 'cubic' else 0.05:g} N)" for m in met) + "."]
     return out + [""]
 
 
