@@ -40,7 +40,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -299,8 +299,7 @@ def seed_spread(x: np.ndarray, y: np.ndarray, recipe: BridgeRecipe, members: int
         raise ValueError("too few rows for a contiguous train and test part")
     preds = []
     for k in range(members):
-        single = BridgeRecipe(**{**recipe.to_dict(), "hidden": recipe.hidden, "ensemble": 1,
-                                 "seed": first_seed + k})
+        single = replace(recipe, ensemble=1, seed=first_seed + k)
         model, _, _ = train_bridge(w_tr, t_tr, w_te[:0], t_te[:0], single, jobs)
         preds.append(evaluate_windows(model, w_te, t_te)[1])
     p = np.asarray(preds)

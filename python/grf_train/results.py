@@ -108,19 +108,16 @@ def main(argv: list[str] | None = None) -> int:
     if not _cached(bdir / "metrics.json", args.force):
         _run(["train-bridge", "--data", str(SIM2REAL), "--out", str(bdir), "--json"])
     br = json.loads((bdir / "metrics.json").read_text())
-    spread_path = bdir / "seed-spread.json"
-    if not _cached(spread_path, args.force):
-        from grf_train.bridge import BridgeRecipe, seed_spread
-        from grf_train.data import read_sim2real
-
-        print("$ bridge seed spread (16 single networks on the contiguous split)", flush=True)
-        spread_path.write_text(json.dumps(seed_spread(*read_sim2real(SIM2REAL),
-                                                      BridgeRecipe())) + "\n")
-    br["seed_spread"] = json.loads(spread_path.read_text())
-    from grf_train.bridge import rest_drift
+    from grf_train.bridge import BridgeRecipe, rest_drift, seed_spread
     from grf_train.data import read_sim2real
 
-    br["rest_drift"] = rest_drift(*read_sim2real(SIM2REAL))
+    real = read_sim2real(SIM2REAL)
+    spread_path = bdir / "seed-spread.json"
+    if not _cached(spread_path, args.force):
+        print("$ bridge seed spread (16 single networks on the contiguous split)", flush=True)
+        spread_path.write_text(json.dumps(seed_spread(*real, BridgeRecipe())) + "\n")
+    br["seed_spread"] = json.loads(spread_path.read_text())
+    br["rest_drift"] = rest_drift(*real)
     sweeps: dict[str, str] = {}
     if not args.skip_sweeps:
         for table, extra in (("table5", []), ("table4", ["--data", str(sim)])):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from grf_train.commands.evaluate import (
@@ -80,3 +82,14 @@ def test_quick_profile_trains_on_stance_with_the_rest_down_weighted() -> None:
     mine = p.parse_args(["--out", "x", "--quick", "--train-on", "all"])
     ts.resolve_profile(mine)
     assert mine.train_on == "all"
+
+
+def test_others_weight_out_of_range_is_refused_before_any_work(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from grf_train import cli
+
+    rc = cli.main(["train-stage1", "--data", str(tmp_path / "missing.csv"), "--out",
+                   str(tmp_path / "o"), "--train-on", "stance", "--others-weight", "2"])
+    assert rc != 0
+    assert "--others-weight 2" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -308,6 +308,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--layers and --nodes must be positive")
     t_start = time.perf_counter()
     resolve_profile(args)
+    if not 0.0 <= args.others_weight <= 1.0:
+        raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     torch.set_num_threads(max(1, args.threads))
     x, y, runs, sources, settled, flight = gather(args)
     i_tr, i_va, how = split(runs, args.val_fraction, args.seed)
@@ -321,8 +323,6 @@ def run(args: argparse.Namespace) -> int:
         i_va = i_va[:: max(1, len(i_va) // QUICK_VAL_ROWS)]
     i_va_all = i_va
     w_tr = None
-    if not 0.0 <= args.others_weight <= 1.0:
-        raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     if args.train_on != "all":
         keep = settled if args.train_on == "stance" else settled | flight
         i_va = i_va[keep[i_va]]
