@@ -81,7 +81,9 @@ def test_quick_profile_trains_on_stance_with_the_rest_down_weighted() -> None:
     assert ts.config_from_args(plain).adaptive  # the paper's Algorithm 1 stays the default
     mine = p.parse_args(["--out", "x", "--quick", "--train-on", "all"])
     ts.resolve_profile(mine)
-    assert mine.train_on == "all"
+    assert (mine.train_on, mine.others_weight) == ("all", 0.0)
+    with pytest.raises(ValueError, match="--train-on all"):
+        ts.resolve_profile(p.parse_args(["--out", "x", "--others-weight", "0.1"]))
 
 
 def test_others_weight_out_of_range_is_refused_before_any_work(

@@ -275,7 +275,10 @@ def resolve_profile(args: argparse.Namespace) -> None:
     if args.train_on is None:
         args.train_on = "stance" if args.quick else "all"
     if args.others_weight is None:
-        args.others_weight = QUICK_OTHERS_WEIGHT if args.quick else 0.0
+        args.others_weight = QUICK_OTHERS_WEIGHT if args.quick and args.train_on != "all" else 0.0
+    elif args.others_weight > 0 and args.train_on == "all":
+        raise ValueError("--others-weight weighs the rows --train-on stance|no-landing leaves "
+                         "out; with --train-on all every row has weight 1")
 
 
 def make_prior(args: argparse.Namespace) -> StaticMap | None:
