@@ -92,7 +92,7 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
         desc: str = "train", on_epoch: Callable[[int, MLP], None] | None = None,
         resume: dict | None = None, stage: str = "stage1",
         features: dict | None = None, prior: dict | None = None,
-        w_train: torch.Tensor | None = None) -> History:
+        w_train: torch.Tensor | None = None, output_min: float | None = None) -> History:
     """Train ``model`` in place; on return it holds the best-validation weights.
 
     Normalisation must be set on the model beforehand. The loss is the MSE of the normalised
@@ -101,7 +101,8 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
     ``grf-ckpt/1`` (``grf_train.weights``): ``stage`` holds the best weights so far, so
     ``grf-train export --checkpoint`` can use it after an interrupt; the rest resumes training.
     With a stage-1 ``prior`` spec (``grf_train.prior``), ``y_*`` are the residuals the network
-    learns and the checkpoint records the spec, so the exported model adds the prior back.
+    learns and the checkpoint records the spec, so the exported model adds the prior back;
+    ``output_min`` (N) is recorded likewise as the stage's output floor (training ignores it).
     """
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -203,6 +204,7 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
                                            "activation": model.activation_name},
                          f"{stage}_features": features,
                          f"{stage}_prior": prior,
+                         f"{stage}_output_min": output_min,
                          "info": {"epoch": epoch, "best_epoch": hist.best_epoch,
                                   "best_val_mse": hist.best_val_mse},
                          "model": model.state_dict(), "optimizer": opt.state_dict(),

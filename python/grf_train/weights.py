@@ -17,6 +17,7 @@ a dict with these keys (any stage may be absent or ``None``)::
       "bridge_arch": {"sizes": [20, 8, ..., 8, 1], "activation": "swish"},
       "bridge_features": BRIDGE_FEATURES-like dict,
       "stage1_prior": {"kind": "static_map", ...} or None,   # grf_train.prior
+      "stage1_output_min": 0.0 or None,     # floor of the stage-1 estimate, N
       "info": {...},                        # provenance, JSON-serialisable
       ...                                   # anything else (epoch, optimiser state) is ignored
     }
@@ -97,6 +98,8 @@ class Mlp(nn.Module):
         self.register_buffer("out_std", torch.ones(1))
         #: Stage 1's physics prior (``grf_train.prior.StaticMap``), added to the output; None: none.
         self.prior: nn.Module | None = None
+        #: Floor of the output (after the prior), N; None: none. NaN outputs pass through.
+        self.output_min: float | None = None
 
     def set_norm(
         self,
@@ -141,6 +144,8 @@ class Mlp(nn.Module):
         y = x * self.out_std + self.out_mean
         if self.prior is not None:
             y = (y.double() + self.prior(raw).unsqueeze(-1)).to(y.dtype)
+        if self.output_min is not None:
+            y = torch.where(y < self.output_min, torch.full_like(y, self.output_min), y)
         return y
 
 
@@ -217,7 +222,8 @@ def save_model(
     ``*_activation`` overrides (default: the Mlp's, else ``swish``); ``*_norm`` is a dict with
     any of ``in_mean, in_std, out_mean, out_std`` (overrides the Mlp's). ``*_features`` default
     to :data:`STAGE1_FEATURES` / :data:`BRIDGE_FEATURES`. ``stage1_prior`` (default: the stage-1
-    Mlp's ``prior``) is stored as ``stage1.prior``. ``info`` is stored as JSON.
+    Mlp's ``prior``) is stored as ``stage1.prior``, the stage-1 Mlp's ``output_min`` as
+    ``stage1.output_min``. ``info`` is stored as JSON.
     Raises ``FileExistsError`` if ``path`` exists and ``force`` is false, ``ValueError`` on an
     inconsistent network.
     """
@@ -267,6 +273,11 @@ def save_model(
             spec = stage1_prior if stage1_prior is not None else prior.spec
             checked = StaticMap(spec, feats if feats is not None else default_feats).spec
             metadata["stage1.prior"] = json.dumps(checked)
+        floor = getattr(net, "output_min", None) if isinstance(net, Mlp) else None
+        if stage == "stage1" and floor is not None:
+            if not np.isfinite(floor):
+                raise ValueError(f"stage1.output_min: {floor} is not a finite force (N)")
+            metadata["stage1.output_min"] = json.dumps(float(floor))
     if info is not None:
         metadata["info"] = json.dumps(info, default=str)
     _atomic_write(path, tensors, metadata, force)
@@ -289,7 +300,8 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
 def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a ``grf-mlp/1`` file back: ``{"stage1": Mlp|None, "bridge": Mlp|None,
     "stage1_features": dict|None, "bridge_features": dict|None, "stage1_prior": dict|None,
-    "info": dict|None}`` (the stage-1 Mlp carries its prior)."""
+    "stage1_output_min": float|None, "info": dict|None}`` (the stage-1 Mlp carries its prior
+    and floor)."""
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
@@ -320,6 +332,10 @@ def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     if "stage1.prior" in meta and out["stage1"] is not None:
         out["stage1_prior"] = json.loads(meta["stage1.prior"])
         out["stage1"].prior = StaticMap(out["stage1_prior"], out["stage1_features"] or STAGE1_FEATURES)
+    out["stage1_output_min"] = None
+    if "stage1.output_min" in meta and out["stage1"] is not None:
+        out["stage1_output_min"] = float(json.loads(meta["stage1.output_min"]))
+        out["stage1"].output_min = out["stage1_output_min"]
     return out
 
 
@@ -412,6 +428,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     out["stage1_prior"] = ckpt.get("stage1_prior")
     if out["stage1_prior"] is not None and out["stage1"] is not None:
         out["stage1"].prior = StaticMap(out["stage1_prior"], out["stage1_features"] or STAGE1_FEATURES)
+    out["stage1_output_min"] = ckpt.get("stage1_output_min")
+    if out["stage1_output_min"] is not None and out["stage1"] is not None:
+        out["stage1"].output_min = float(out["stage1_output_min"])
     if not found:
         raise ValueError(f"{path}: checkpoint holds neither stage1 nor bridge")
     return out

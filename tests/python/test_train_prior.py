@@ -103,3 +103,42 @@ def test_train_stage1_prior_option(tmp_path: Path) -> None:
         assert (metrics["prior"] is not None) == (choice == "static-map")
         ckpt = weights.load_checkpoint(out / "checkpoint.pt")
         assert (ckpt["stage1_prior"] is not None) == (choice == "static-map")
+
+
+def test_output_floor_is_written_kept_and_served_by_both_engines(tmp_path: Path) -> None:
+    from grf_train import engine
+    from grf_train.cli import main
+
+    log = tmp_path / "sim.csv"
+    assert main(["simulate", "--robot", "authors", "--trajectory", "sine-grid", "--samples", "8000",
+                 "--seed", "5", "--out", str(log)]) == 0
+    outs = {}
+    for choice in ("0", "none"):
+        out = tmp_path / f"floor-{choice}"
+        assert main(["train-stage1", "--data", str(log), "--out", str(out), "--quick", "--epochs", "1",
+                     "--output-min", choice, "--json"]) == 0
+        outs[choice] = out
+    floored = weights.read_metadata(outs["0"] / "stage1.safetensors")
+    assert json.loads(floored["stage1.output_min"]) == 0.0
+    assert "stage1.output_min" not in weights.read_metadata(outs["none"] / "stage1.safetensors")
+    assert weights.load_checkpoint(outs["0"] / "checkpoint.pt")["stage1_output_min"] == 0.0
+    # Rows that push the network below zero: a free leg with large torques.
+    rng = np.random.default_rng(0)
+    rows = np.zeros((200, 14))
+    rows[:, 0], rows[:, 3] = 1.0, -2.1
+    rows[:, 12:14] = rng.uniform(-8, 8, (200, 2))
+    free, _ = engine.stage1_rows(outs["none"] / "stage1.safetensors", rows)
+    assert (free < 0).any(), "the test needs rows with negative raw estimates"
+    rust, _ = engine.stage1_rows(outs["0"] / "stage1.safetensors", rows)
+    net = weights.load_model(outs["0"] / "stage1.safetensors")["stage1"]
+    with torch.no_grad():
+        torch_y = net(torch.tensor(rows, dtype=torch.float32)).double().numpy().ravel()
+    assert rust.min() >= 0.0 and torch_y.min() >= 0.0
+    np.testing.assert_allclose(rust, torch_y, atol=1e-3)
+    # Export from the checkpoint keeps the floor.
+    assert main(["export", "--checkpoint", str(outs["0"] / "checkpoint.pt"), "--out",
+                 str(tmp_path / "exported.safetensors")]) == 0
+    assert "stage1.output_min" in weights.read_metadata(tmp_path / "exported.safetensors")
+    with pytest.raises(SystemExit):
+        main(["train-stage1", "--data", str(log), "--out", str(tmp_path / "bad"),
+              "--output-min", "inf"])

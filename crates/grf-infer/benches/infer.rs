@@ -15,6 +15,7 @@ fn nets() -> (Stage1Net, BridgeNet) {
         mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1).unwrap(),
         features: Stage1Features::authors(),
         prior: None,
+        output_min: None,
     };
     let b = BridgeNet {
         mlp: Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2).unwrap(),

@@ -80,6 +80,7 @@ fn bench(
                 mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1)?,
                 features: Stage1Features::authors(),
                 prior: None,
+                output_min: None,
             },
             None,
             "random".to_string(),
@@ -201,7 +202,8 @@ fn info(path: PathBuf) -> Result<()> {
                "columns": s.features.describe(), "max_lag_ticks": s.features.max_lag,
                "period_ms": s.features.period_ms,
                "prior": s.prior.map(|p| json!({"kind": "static_map", "l1": p.l1, "l2": p.l2,
-                                               "foot_radius": p.foot_radius}))})
+                                               "foot_radius": p.foot_radius})),
+               "output_min": s.output_min})
     });
     let b = m.bridge.as_ref().map(|b| {
         json!({"sizes": b.mlp.sizes(), "activation": b.mlp.activation().name(),

@@ -23,20 +23,44 @@ pub struct Stage1Net {
     pub features: Stage1Features,
     /// Physics prior added to the network's output (`stage1.prior`), if any.
     pub prior: Option<StaticMapPrior>,
+    /// Floor of the estimate (`stage1.output_min`), N, if any: a point foot can only push, so
+    /// files written by `train-stage1` floor the vertical GRF at 0. A non-finite estimate is
+    /// passed through unchanged (it marks the estimate invalid).
+    pub output_min: Option<f32>,
 }
 
 impl Stage1Net {
     /// Evaluate on the network's input buffer (fill [`Mlp::input_mut`] first): the network's
-    /// output plus the prior, N. No allocation.
+    /// output plus the prior, floored at `output_min`, N. No allocation.
     #[inline]
     pub fn run(&mut self) -> f32 {
         let p = self.prior.map(|p| p.eval(self.mlp.input()));
         let y = self.mlp.run();
-        match p {
+        let y = match p {
             Some(p) => (y as f64 + p) as f32,
             None => y,
+        };
+        match self.output_min {
+            Some(m) if y < m => m,
+            _ => y,
         }
     }
+}
+
+/// Parse the `stage1.output_min` value: a finite number, N.
+fn parse_output_min(text: &str) -> Result<f32, LoadError> {
+    let err = |reason: String| LoadError::Metadata {
+        key: "stage1.output_min".into(),
+        reason,
+    };
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| err(format!("{text:?} is not a number (N)")))?;
+    if !v.is_finite() {
+        return Err(err(format!("{v} is not a finite force (N)")));
+    }
+    Ok(v as f32)
 }
 
 /// The Sim2Real bridge network with its feature specification.
@@ -273,10 +297,15 @@ impl ModelFile {
                 Some(json) => Some(StaticMapPrior::parse(json, &features)?),
                 None => None,
             };
+            let output_min = match metadata.get("stage1.output_min") {
+                Some(text) => Some(parse_output_min(text)?),
+                None => None,
+            };
             Some(Stage1Net {
                 mlp,
                 features,
                 prior,
+                output_min,
             })
         } else {
             None

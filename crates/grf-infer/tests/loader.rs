@@ -350,3 +350,49 @@ fn static_map_prior_is_added_to_stage1() {
         "{s}"
     );
 }
+
+#[test]
+fn output_min_floors_stage1_and_keeps_bad_estimates_invalid() {
+    use grf_infer::{GrfEstimator, JointState};
+    let ts = stage("stage1", &[14, 32, 32, 32, 32, 32, 32, 32, 32, 1], 1);
+    let plain = meta(&[
+        ("format", "grf-mlp/1"),
+        ("stage1.activation", "swish"),
+        ("stage1.features", S1_FEATURES),
+    ]);
+    let mut free = TwoStageEstimator::from_bytes(&file(&ts, plain.clone())).unwrap();
+    let s = JointState {
+        q: [1.0568, -2.1429],
+        dq: [0.01, -0.02],
+        tau: [-0.675, 3.394],
+    };
+    let y = free.update(&s).stage1;
+    // A floor above the free estimate lifts it to the floor; one below leaves it alone.
+    for (floor, want) in [(y + 5.0, y + 5.0), (y - 5.0, y)] {
+        let mut m = plain.clone();
+        m.insert("stage1.output_min".into(), format!("{floor}"));
+        let mut e = TwoStageEstimator::from_bytes(&file(&ts, m)).unwrap();
+        let got = e.update(&s).stage1;
+        assert!((got - want).abs() < 1e-4, "floor {floor}: {got} vs {want}");
+    }
+    // A non-finite input still gives an invalid estimate, not the floor.
+    let mut m = plain.clone();
+    m.insert("stage1.output_min".into(), "0".into());
+    let mut e = TwoStageEstimator::from_bytes(&file(&ts, m)).unwrap();
+    let bad = JointState {
+        q: [f64::NAN, -2.1429],
+        ..s
+    };
+    let est = e.update(&bad);
+    assert!(!est.valid && est.stage1.is_nan());
+    // A value that is not a finite number is refused with its key named.
+    for text in ["zero", "inf", "NaN"] {
+        let mut m = plain.clone();
+        m.insert("stage1.output_min".into(), text.into());
+        let (e, s) = err(&file(&ts, m));
+        assert!(
+            matches!(e, LoadError::Metadata { .. }) && s.contains("stage1.output_min"),
+            "{text}: {s}"
+        );
+    }
+}

@@ -6,7 +6,8 @@ MLP 14 -> linear layers of nodes -> 1, input/output normalisation, Adam with the
 adaptive batch size (Algorithm 1) or a fixed batch. ``--train-on stance`` fits settled stance;
 ``--others-weight`` keeps the other rows (flight, landings, stops) in the loss at a small
 weight so the estimate stays bounded in flight. ``--quick`` is a fixed-batch cosine profile of
-about 30 s on settled stance with the rest at weight 1e-4. Writes ``DIR/stage1.safetensors``,
+about 30 s on settled stance with the rest at weight 1e-4. The exported estimate is floored at
+``--output-min`` (0 N by default). Writes ``DIR/stage1.safetensors``,
 ``DIR/metrics.json``, ``DIR/checkpoint.pt`` (each epoch, atomically) and ``DIR/stage1.png``.
 """
 
@@ -87,6 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "out, with this loss weight (0: leave them out; default 0, "
                         f"{QUICK_OTHERS_WEIGHT:g} with --quick), so flight estimates stay "
                         "bounded while settled stance sets the fit")
+    parser.add_argument("--output-min", type=output_floor, default=0.0,
+                        help="floor of the exported estimate, N (default 0: a point foot only "
+                        "pushes, so flight estimates cannot go negative); none: no floor")
     parser.add_argument("--prior", choices=["static-map", "none"], default="static-map",
                         help="static-map: the network learns the GRF minus the static stance "
                         "map -J^-T tau of --robot's geometry (grf_train.prior), which is added "
@@ -116,6 +120,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def output_floor(text: str) -> float | None:
+    """``--output-min``: a finite force in N, or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a force in N or none") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite force in N or none")
+    return v
 
 
 def parse_ranges(text: str) -> dict[str, tuple[float, float]]:
@@ -292,9 +309,16 @@ def make_prior(args: argparse.Namespace) -> StaticMap | None:
     return StaticMap(prior_spec(grf_rs.Robot.load(args.robot)), weights.STAGE1_FEATURES)
 
 
-def _write_outputs(out: Path, model: MLP, metrics: dict, prior: StaticMap | None) -> Path:
+def floored(values: np.ndarray, floor: float | None) -> np.ndarray:
+    """Estimates as the exported model gives them: floored at ``floor`` (NaN kept)."""
+    return values if floor is None else np.where(values < floor, floor, values)
+
+
+def _write_outputs(out: Path, model: MLP, metrics: dict, prior: StaticMap | None,
+                   floor: float | None) -> Path:
     net = to_format(model)
     net.prior = prior
+    net.output_min = floor
     path = weights.save_model(out / "stage1.safetensors", stage1=net,
                               stage1_features=weights.STAGE1_FEATURES,
                               info={"kind": "stage1", **{k: metrics[k] for k in
@@ -360,31 +384,33 @@ def run(args: argparse.Namespace) -> int:
         hist = fit(model, xt[i_tr], yt[i_tr], xt[i_va], yt[i_va], cfg, ckpt_path,
                    progress=not args.json or sys.stderr.isatty(), desc="stage 1",
                    resume=resume, features=weights.STAGE1_FEATURES,
-                   prior=prior.spec if prior is not None else None, w_train=w_tr)
+                   prior=prior.spec if prior is not None else None, w_train=w_tr,
+                   output_min=args.output_min)
     except KeyboardInterrupt:
         if ckpt_path.exists():
             ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
             last = model_from_checkpoint(ckpt)
-            pv = predict(last, xt[i_va]) + base[i_va]
+            pv = floored(predict(last, xt[i_va]) + base[i_va], args.output_min)
             metrics.update({"interrupted": True, "epochs_done": ckpt["epoch"] + 1,
                             "val": scores(pv, y[i_va])})
-            path = _write_outputs(out, last, metrics, prior)
+            path = _write_outputs(out, last, metrics, prior, args.output_min)
             print(f"interrupted: wrote {path} from the last complete epoch "
                   f"({ckpt['epoch'] + 1})", file=sys.stderr)
         raise
     i_va = i_va_all
-    pv = predict(model, xt[i_va]) + base[i_va]
+    pv = floored(predict(model, xt[i_va]) + base[i_va], args.output_min)
     s_va = scores(pv, y[i_va])
     sv = settled[i_va]
     metrics.update({"val": s_va, "val_settled_stance": scores(pv[sv], y[i_va][sv]),
                     "val_flight_landing": scores(pv[~sv], y[i_va][~sv]) if (~sv).any() else None,
                     "train_on": args.train_on, "others_weight": args.others_weight,
+                    "output_min": args.output_min,
                     "prior": prior.spec if prior else None,
                     "history": hist.to_dict(),
                     "train_seconds": hist.seconds,
                     "seconds": time.perf_counter() - t_start,
                     "epochs_done": len(hist.epochs)})
-    path = _write_outputs(out, model, metrics, prior)
+    path = _write_outputs(out, model, metrics, prior, args.output_min)
     n_plot = min(len(i_va), 10_000)
     plot = estimate_vs_measured(out / "stage1.png", np.arange(n_plot) / 1000.0,
                                 y[i_va][:n_plot], {"stage 1": pv[:n_plot]},
