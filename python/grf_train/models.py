@@ -21,6 +21,16 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {
     "identity": nn.Identity,
 }
 
+#: ``1 / sqrt(E[act(z)^2])`` for ``z ~ N(0, 1)`` (computed numerically): the weight gain that
+#: keeps the second moment of the pre-activations at 1 from layer to layer (``init="variance"``).
+VARIANCE_GAIN: dict[str, float] = {
+    "swish": 1.677,
+    "softsign": 2.338,
+    "tanh": 1.593,
+    "relu": 1.414,
+    "identity": 1.0,
+}
+
 
 class MLP(nn.Module):
     """Dense network ``n_in -> hidden... -> 1`` with normalisation buffers.
@@ -29,7 +39,15 @@ class MLP(nn.Module):
     linear layers (the paper's stage 1: ``[32] * 8``, i.e. 9 linear layers of 32).
     """
 
-    def __init__(self, n_in: int, hidden: list[int], activation: str = "swish") -> None:
+    def __init__(self, n_in: int, hidden: list[int], activation: str = "swish",
+                 init: str = "torch") -> None:
+        """``init``: ``torch`` (``nn.Linear``'s default) or ``variance`` (weights
+        ``N(0, gain^2 / fan_in)`` with ``gain = VARIANCE_GAIN[activation]`` on every layer, zero
+        biases). The default shrinks the signal layer by layer, and a 27-layer net trained from
+        it stays at the constant predictor; ``variance`` keeps it from vanishing (at width 16 the
+        last pre-activations of a 27-layer stack have an RMS of about 1.1 for softsign and 30 for
+        swish, against 0.17-0.18 with the default; the first layer's gain too: measured, that
+        trained 27-layer nets better than a gain of 1 there)."""
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"unknown activation {activation!r}; one of {sorted(ACTIVATIONS)}")
@@ -40,6 +58,13 @@ class MLP(nn.Module):
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:],
                                                                     strict=True))
         self.act = ACTIVATIONS[activation]()
+        if init == "variance":
+            with torch.no_grad():
+                for layer in self.layers:
+                    layer.weight.normal_(0.0, VARIANCE_GAIN[activation] / layer.in_features ** 0.5)
+                    layer.bias.zero_()
+        elif init != "torch":
+            raise ValueError(f"unknown init {init!r}: torch | variance")
         self.register_buffer("in_mean", torch.zeros(n_in))
         self.register_buffer("in_std", torch.ones(n_in))
         self.register_buffer("out_mean", torch.zeros(1))

@@ -91,3 +91,22 @@ def test_interrupt_leaves_last_epoch_checkpoint_usable(tmp_path: Path) -> None:
         np.testing.assert_allclose(via_weights(x[:10]).reshape(-1).numpy(),
                                    rebuilt(x[:10]).numpy(), atol=1e-6)
     assert not list(tmp_path.glob("*.tmp"))
+
+
+@pytest.mark.parametrize("activation", ["swish", "softsign"])
+def test_variance_init_keeps_the_signal_through_27_layers(activation: str) -> None:
+    def last_preactivation_rms(init: str) -> float:
+        torch.manual_seed(0)
+        m = MLP(14, [16] * 26, activation, init=init)
+        x = torch.randn(4096, 14)
+        with torch.no_grad():
+            for layer in m.layers[:-1]:
+                pre = layer(x)
+                x = m.act(pre)
+        return float(pre.pow(2).mean().sqrt())
+
+    kept, default = last_preactivation_rms("variance"), last_preactivation_rms("torch")
+    assert kept > 0.5, kept
+    assert default < 0.25, default
+    with pytest.raises(ValueError, match="init"):
+        MLP(14, [8], activation, init="xavier")

@@ -37,3 +37,15 @@ def test_tiny_table4_local(tmp_path: Path) -> None:
     rows = list(csv.DictReader((tmp_path / "table4.csv").open()))
     assert {r["activation"] for r in rows} == {"swish", "softsign"}
     assert all(float(r["time_us"]) > 0 and float(r["rmse_n"]) > 0 for r in rows)
+
+
+def test_table4_init_reaches_the_trials() -> None:
+    import argparse
+
+    from grf_train.commands import sweep
+
+    p = argparse.ArgumentParser()
+    sweep.add_arguments(p)
+    specs = sweep.grid(p.parse_args(["table4", "--out", "x", "--init", "variance"]))
+    assert len(specs) == 18 and {s["init"] for s in specs} == {"variance"}
+    assert {s["init"] for s in sweep.grid(p.parse_args(["table4", "--out", "x"]))} == {"torch"}

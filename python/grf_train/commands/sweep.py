@@ -59,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="training time budget per model (0: table default)")
     parser.add_argument("--max-rows", type=int, default=0,
                         help="table4: training rows per model (0: table default)")
+    parser.add_argument("--init", choices=["torch", "variance"], default="torch",
+                        help="table4 weight init: torch (nn.Linear's default; 27-layer stacks "
+                        "stay near the constant predictor) or variance (keeps the signal's size "
+                        "through deep stacks, at some cost to shallow softsign nets)")
     parser.add_argument("--quick", action="store_true", help="short budgets on the full grid")
     parser.add_argument("--tiny", action="store_true",
                         help="two trials with tiny budgets (tests)")
@@ -122,7 +126,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
             idx = torch.randperm(len(xtr), generator=torch.Generator().manual_seed(0))[:rows]
             xtr, ytr = xtr[idx], ytr[idx]
         torch.manual_seed(0)
-        model = MLP(14, [nodes] * (layers - 1), act)
+        model = MLP(14, [nodes] * (layers - 1), act, init=spec.get("init", "torch"))
         model.set_normalisation(xtr, ytr)
         cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=3e-3,
                           batch=64, adaptive=True, seed=0)
@@ -205,8 +209,8 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         cells = TABLE4_GRID
         if args.tiny:
             cells = [("swish", 3, 8), ("softsign", 3, 8)]
-        return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, **b}
-                for a, lay, n in cells]
+        return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, "init": args.init,
+                 **b} for a, lay, n in cells]
     cells = TABLE5_GRID
     if args.tiny:
         cells = [(5, 1), (5, 5)]
