@@ -505,7 +505,11 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                       "27-layer plain MLP that stays at the constant predictor (RMSE = the "
                       "GRF's std, about 4.4 N here) did not start to learn within 240 s: "
                       "without normalisation layers or residual connections, a stack that "
-                      "deep trains slowly from the default initialisation.", ""]
+                      "deep trains slowly from the default initialisation. `sweep table4 --init "
+                      "variance` (`grf_train.models.VARIANCE_GAIN`) lets them learn: on the "
+                      "same data, 90 s of the same schedule took swish 27x16 to 0.64 N and "
+                      "softsign 27x8 to 1.28 N, but softsign 3x32 to 1.08 N in 60 s against "
+                      "0.62 N with the default, so the table stays on the default.", ""]
     return "\n".join(lines) + "\n"
 
 
