@@ -21,8 +21,9 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {
     "identity": nn.Identity,
 }
 
-#: ``1 / sqrt(E[act(z)^2])`` for ``z ~ N(0, 1)`` (computed numerically): the weight gain that
-#: keeps the second moment of the pre-activations at 1 from layer to layer (``init="variance"``).
+#: ``1 / sqrt(E[act(z)^2])`` for ``z ~ N(0, 1)`` (computed numerically): the weight gain under
+#: which unit-variance Gaussian pre-activations give unit-variance pre-activations in the next
+#: layer (``init="variance"``; a fixed point only: through 27 layers swish still grows).
 VARIANCE_GAIN: dict[str, float] = {
     "swish": 1.677,
     "softsign": 2.338,

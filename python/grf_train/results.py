@@ -194,8 +194,7 @@ def static_check(robot_spec: str, sim: Path) -> str:
     robot = grf_rs.Robot.load(robot_spec)
 
     def resid(q1, q2, dq1, dq2, a1, a2, t1, t2, g) -> np.ndarray:  # noqa: ANN001
-        f = grf_rs.joint_view(robot, q1, q2, dq1, dq2, a1, a2, t1, t2)["fz"]
-        return np.asarray(f, float) - g
+        return rigid_residual(robot, (q1, q2, dq1, dq2, a1, a2, t1, t2), g)
 
     parts = []
     for name in ("raisim-valid1", "raisim-valid2"):
@@ -287,20 +286,27 @@ def error_budget(model: Path, log: Path, robot_spec: str) -> str:
             f"some 15 ms), a state that joint encoders do not measure.\n")
 
 
+def rigid_residual(robot: object, state: tuple, grf: np.ndarray) -> np.ndarray:
+    """leg-model's rigid-body stance GRF (``grf_rs.joint_view`` on ``state = (q1, q2, dq1,
+    dq2, ddq1, ddq2, tau1, tau2)``) minus ``grf``, N."""
+    import grf_rs  # type: ignore[import-not-found]
+    import numpy as np
+
+    return np.asarray(grf_rs.joint_view(robot, *state)["fz"], float) - grf
+
+
 def rigid_stance_error(cols: dict, robot_spec: str) -> np.ndarray | None:
-    """Per row: leg-model's rigid-body stance GRF (joint view, accelerations by central
-    differences of the logged rates at 1 kHz) minus the logged GRF, N; None without grf_rs."""
+    """Per row: :func:`rigid_residual` of a log, accelerations by central differences of the
+    logged rates at 1 kHz, N; None without grf_rs."""
     import numpy as np
 
     try:
         import grf_rs  # type: ignore[import-not-found]
     except ImportError:
         return None
-    robot = grf_rs.Robot.load(robot_spec)
     a1, a2 = np.gradient(cols["dq1"], 1e-3), np.gradient(cols["dq2"], 1e-3)
-    fz = grf_rs.joint_view(robot, cols["q1"], cols["q2"], cols["dq1"], cols["dq2"], a1, a2,
-                           cols["tau1"], cols["tau2"])["fz"]
-    return np.asarray(fz, float) - cols["grf"]
+    state = (cols["q1"], cols["q2"], cols["dq1"], cols["dq2"], a1, a2, cols["tau1"], cols["tau2"])
+    return rigid_residual(grf_rs.Robot.load(robot_spec), state, cols["grf"])
 
 
 def quick_section(quick: tuple[dict, dict]) -> list[str]:
@@ -321,13 +327,12 @@ def quick_section(quick: tuple[dict, dict]) -> list[str]:
             if st and (key is None or st["n"] != e["n"]):
                 out.append(f"| {name} | {part} | {st['rmse']:.4g} | {st['max_error']:.4g} | "
                            f"{st['n']} |")
-    met = [name for name, bound in (("cubic", 0.01), ("raisim-valid1", 0.05),
-                                    ("raisim-valid2", 0.05))
-           if name in evals and evals[name]["rmse"] < bound]
+    targets = {"cubic": 0.01, "raisim-valid1": 0.05, "raisim-valid2": 0.05}  # the issue's, N
+    met = [m for m, bound in targets.items() if m in evals and evals[m]["rmse"] < bound]
     if met:
         out += ["", f"Targets this profile reaches in {q['seconds']:.0f} s: "
-                + ", ".join(f"{m} ({evals[m]['rmse']:.2g} N, target "
-                            f"< {0.01 if m == 'cubic' else 0.05:g} N)" for m in met) + "."]
+                + ", ".join(f"{m} ({evals[m]['rmse']:.2g} N, target < {targets[m]:g} N)"
+                            for m in met) + "."]
     return out + [""]
 
 
@@ -401,8 +406,9 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              "stance). The price of the weight, same data and budget: RaiSim valid1 / valid2 "
              "0.0016 / 0.0066 N against 0.0008 / 0.0048 N for stance only. The exported "
              "estimate is also floored at 0 N (`stage1.output_min`, a point foot only pushes): "
-             "on the independent sine runs that took the flight/landing RMSE from 5.25 to "
-             "4.36 N and the all-rows RMSE from 1.19 to 0.98 N, stance unchanged.", "",
+             "when the floor was added, it took the flight/landing RMSE of the independent sine "
+             "runs from 5.25 to 4.36 N and their all-rows RMSE from 1.19 to 0.98 N, stance "
+             "unchanged.", "",
              "Rows: *settled stance* = in contact with no flight in the previous 100 ms and "
              "no joint at its stop (within 0.02 rad of a limit of the robot file, from 5 ms "
              "before to 40 ms after; a stop's reaction torque is not in the motor torques, so "

@@ -97,9 +97,10 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
 
     Normalisation must be set on the model beforehand. The loss is the MSE of the normalised
     output; with ``w_train`` (one non-negative weight per training row) each batch's loss is the
-    weighted mean of the squared errors. Without validation data the last epoch is kept. The checkpoint follows
-    ``grf-ckpt/1`` (``grf_train.weights``): ``stage`` holds the best weights so far, so
-    ``grf-train export --checkpoint`` can use it after an interrupt; the rest resumes training.
+    weighted mean of the squared errors (and so is the reported ``train_mse``). Without
+    validation data the last epoch is kept. The checkpoint follows ``grf-ckpt/1``
+    (``grf_train.weights``): ``stage`` holds the best weights so far, so ``grf-train export
+    --checkpoint`` can use it after an interrupt; the rest resumes training.
     With a stage-1 ``prior`` spec (``grf_train.prior``), ``y_*`` are the residuals the network
     learns and the checkpoint records the spec, so the exported model adds the prior back;
     ``output_min`` (N) is recorded likewise as the stage's output floor (training ignores it).
