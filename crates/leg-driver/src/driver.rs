@@ -246,6 +246,9 @@ pub struct Driver<B: CanBus> {
 const OFF_REPEATS: u32 = 3;
 /// Largest plausible motor acceleration, rad/s^2: a reply implying more is rejected.
 const MAX_ACCEL: f64 = 5000.0;
+/// How long a fast run waits for each expected reply. A motor already past its watchdog is not
+/// waited for (see `send_all`), so a silent motor costs this wait only for the few ticks
+/// before its timeout latches.
 const FAST_REPLY_WAIT: Duration = Duration::from_millis(20);
 
 impl<B: CanBus> Driver<B> {
@@ -467,6 +470,8 @@ impl<B: CanBus> Driver<B> {
             // Outstanding from now on, sent or not: a motor we cannot reach times out too.
             self.motors[i].pending = true;
             match self.bus.send(&f) {
+                // A motor already past its watchdog is not waited for: its fault has latched.
+                Ok(()) if self.motors[i].silent_ticks > self.timeout_ticks => {}
                 Ok(()) => self.expect_replies += 1,
                 Err(CanError::BusOff) => bits |= fault::BUS_OFF,
                 Err(_) => bits |= fault::SEND_FAILED,

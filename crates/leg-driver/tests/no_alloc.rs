@@ -68,7 +68,10 @@ fn the_loop_thread_allocates_nothing_after_start() {
     // The rapier simulator (it allocates on its own thread, which is not counted) and the
     // analytic plant both; fast and real time.
     for (fast, rapier) in [(true, true), (false, false)] {
-        let cfg = common::sim_config("");
+        let mut cfg = common::sim_config("");
+        // The watchdog is not under test here: the built-in sim config's 50 ms keeps an OS
+        // stall of the simulator thread on a busy machine from ending the real-time run.
+        cfg.file.watchdog.motor_timeout = leg_driver::units::Seconds::si(0.05);
         let robot = cfg.robot.clone();
         let (mut d, _sim, mut rx) = if rapier {
             let h0 = cfg.file.trajectory.h0.get();
@@ -92,7 +95,11 @@ fn the_loop_thread_allocates_nothing_after_start() {
         };
         let (allocs, exit) = run_counting(&mut d);
         assert_eq!(allocs, 0, "allocations on the loop thread (fast={fast})");
-        assert_eq!(exit, leg_driver::driver::ExitReason::Finished);
+        assert_eq!(
+            exit,
+            leg_driver::driver::ExitReason::Finished,
+            "fast={fast}"
+        );
         let n = common::drain(&mut rx).len();
         assert!(n > 500, "{n}");
     }
