@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import csv
 import io
 import json
 import shutil
@@ -127,6 +128,14 @@ def main(argv: list[str] | None = None) -> int:
                 _run(["sweep", table, *extra, *prof, "--engine", args.engine, "--out", str(sdir),
                       "--json"])
             sweeps[table] = (sdir / f"{table}.md").read_text()
+        if args.sweep_profile == "full":
+            # The 27-layer cells again with the variance-preserving init, side by side.
+            vdir = work / "sweeps" / "init-variance"
+            if not _cached(vdir / "table4.csv", args.force):
+                _run(["sweep", "table4", "--data", str(sim), "--init", "variance", "--layers",
+                      "27", "--engine", args.engine, "--out", str(vdir), "--json"])
+            sweeps["table4-init"] = init_table(work / "sweeps" / "table4.csv",
+                                               vdir / "table4.csv")
     doc.parent.mkdir(parents=True, exist_ok=True)
     text = render(args, s1, evals, br, sweeps, figs, (plain, plain_evals), quick)
     text = text.replace("## Sim2Real bridge", static_check(args.robot, sim) + "## Sim2Real bridge", 1)
@@ -368,6 +377,24 @@ def ablation(s1: dict, evals: dict, plain: dict, plain_evals: dict) -> list[str]
     return out
 
 
+def init_table(default_csv: Path, variance_csv: Path) -> str:
+    """Markdown rows comparing the Table 4 cells of ``variance_csv`` (``--init variance``) with
+    the same cells of ``default_csv`` (nn.Linear's default init)."""
+    def rows(path: Path) -> dict[tuple[str, int, int], dict[str, str]]:
+        with path.open(newline="") as f:
+            return {(r["activation"], int(r["layers"]), int(r["nodes"])): r
+                    for r in csv.DictReader(f)}
+    base, var = rows(default_csv), rows(variance_csv)
+    out = ["| activation | linear layers | nodes | RMSE, default init (N) | "
+           "RMSE, variance init (N) | epochs | train (s) |", "|---|---|---|---|---|---|---|"]
+    for (act, layers, nodes), v in sorted(var.items()):
+        b = base.get((act, layers, nodes))
+        before = f"{float(b['rmse_n']):.4g}" if b else "-"
+        out.append(f"| {act} | {layers} | {nodes} | {before} | {float(v['rmse_n']):.4g} | "
+                   f"{v['epochs']} | {float(v['train_s']):.0f} |")
+    return "\n".join(out) + "\n"
+
+
 def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: dict[str, str],
            figs: Path, plain: tuple[dict, dict] | None = None,
            quick: tuple[dict, dict] | None = None) -> str:
@@ -496,6 +523,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                   "unless the drift settles.", ""]
     lines += [f"![bridge]({_copy_fig(br['plot'], figs)})", ""]
     for table, md in sweeps.items():
+        if table == "table4-init":
+            continue
         title = "Table 4: stage-1 architectures" if table == "table4" else \
             "Table 5: bridge inputs"
         lines += [f"## {title}", "", md, ""]
@@ -516,6 +545,10 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                       "same data, 90 s of the same schedule took swish 27x16 to 0.64 N and "
                       "softsign 27x8 to 1.28 N, but softsign 3x32 to 1.08 N in 60 s against "
                       "0.62 N with the default, so the table stays on the default.", ""]
+            if "table4-init" in sweeps:
+                lines += ["The 27-layer cells again with `--init variance`, same data and "
+                          "budget (`sweep table4 --init variance --layers 27`):", "",
+                          sweeps["table4-init"], ""]
     return "\n".join(lines) + "\n"
 
 

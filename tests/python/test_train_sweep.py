@@ -49,3 +49,43 @@ def test_table4_init_reaches_the_trials() -> None:
     specs = sweep.grid(p.parse_args(["table4", "--out", "x", "--init", "variance"]))
     assert len(specs) == 18 and {s["init"] for s in specs} == {"variance"}
     assert {s["init"] for s in sweep.grid(p.parse_args(["table4", "--out", "x"]))} == {"torch"}
+
+
+def test_table4_cell_selection_keeps_named_cells_and_refuses_unknown_ones(tmp_path: Path) -> None:
+    import argparse
+
+    from grf_train.commands import sweep
+
+    p = argparse.ArgumentParser()
+    sweep.add_arguments(p)
+    specs = sweep.grid(p.parse_args(["table4", "--out", "x", "--layers", "27", "--init",
+                                     "variance"]))
+    assert sorted((s["activation"], s["nodes"]) for s in specs) == [
+        (a, n) for a in ("softsign", "swish") for n in (8, 16, 32)]
+    assert {s["layers"] for s in specs} == {27} and {s["init"] for s in specs} == {"variance"}
+    two = sweep.grid(p.parse_args(["table4", "--out", "x", "--activations", "swish",
+                                   "--nodes", "8", "32", "--layers", "9"]))
+    assert [(s["activation"], s["layers"], s["nodes"]) for s in two] == [
+        ("swish", 9, 8), ("swish", 9, 32)]
+    with pytest.raises(ValueError, match="--layers 4: not in the table"):
+        sweep.grid(p.parse_args(["table4", "--out", "x", "--layers", "4"]))
+    with pytest.raises(ValueError, match="keep no cell"):
+        sweep.grid(p.parse_args(["table4", "--out", "x", "--tiny", "--layers", "27"]))
+    # Through the command: refused before anything is read or written.
+    out = tmp_path / "sweep"
+    assert cli.main(["sweep", "table5", "--nodes", "8", "--out", str(out)]) != 0
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_results_set_the_variance_init_cells_next_to_the_default_ones(tmp_path: Path) -> None:
+    from grf_train.results import init_table
+
+    head = "activation,layers,nodes,rmse_n,time_us,timing,epochs,train_s\n"
+    (tmp_path / "d.csv").write_text(head + "swish,27,8,4.427,0.6,b,26,245\n"
+                                    "swish,9,8,0.5,0.2,b,40,200\n")
+    (tmp_path / "v.csv").write_text(head + "swish,27,8,0.6123,0.6,b,25,244\n"
+                                    "softsign,27,16,1.28,0.5,b,20,240\n")
+    md = init_table(tmp_path / "d.csv", tmp_path / "v.csv").splitlines()
+    assert len(md) == 4  # header, rule, the two variance cells; the 9-layer row is not shown
+    assert md[2] == "| softsign | 27 | 16 | - | 1.28 | 20 | 240 |"
+    assert md[3] == "| swish | 27 | 8 | 4.427 | 0.6123 | 25 | 244 |"

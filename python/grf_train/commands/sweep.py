@@ -63,6 +63,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="table4 weight init: torch (nn.Linear's default; 27-layer stacks "
                         "stay near the constant predictor) or variance (keeps the signal's size "
                         "through deep stacks, at some cost to shallow softsign nets)")
+    parser.add_argument("--activations", nargs="+", choices=["swish", "softsign"],
+                        help="table4: only these activations (default both)")
+    parser.add_argument("--layers", nargs="+", type=int,
+                        help="table4: only these linear-layer counts, of 3 9 27 (default all)")
+    parser.add_argument("--nodes", nargs="+", type=int,
+                        help="table4: only these widths, of 8 16 32 (default all)")
     parser.add_argument("--quick", action="store_true", help="short budgets on the full grid")
     parser.add_argument("--tiny", action="store_true",
                         help="two trials with tiny budgets (tests)")
@@ -209,12 +215,34 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         cells = TABLE4_GRID
         if args.tiny:
             cells = [("swish", 3, 8), ("softsign", 3, 8)]
+        cells = _select(cells, args)
         return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, "init": args.init,
                  **b} for a, lay, n in cells]
+    used = [f for f in ("activations", "layers", "nodes") if getattr(args, f, None)]
+    if used:
+        raise ValueError(f"sweep table5: --{used[0]} selects Table 4 cells only")
     cells = TABLE5_GRID
     if args.tiny:
         cells = [(5, 1), (5, 5)]
     return [{"table": "table5", "count": c, "interval": i, **b} for c, i in cells]
+
+
+def _select(cells: list[tuple[str, int, int]],
+            args: argparse.Namespace) -> list[tuple[str, int, int]]:
+    """The Table 4 cells that ``--activations``, ``--layers`` and ``--nodes`` keep; a value
+    that is not in the table, or a selection that keeps nothing, is refused."""
+    picks = (getattr(args, "activations", None), getattr(args, "layers", None),
+             getattr(args, "nodes", None))
+    for k, (flag, pick) in enumerate(zip(("--activations", "--layers", "--nodes"), picks, strict=True)):
+        allowed = sorted({c[k] for c in TABLE4_GRID})
+        bad = [v for v in (pick or []) if v not in allowed]
+        if bad:
+            raise ValueError(f"sweep table4 {flag} {bad[0]}: not in the table (one of "
+                             f"{' '.join(map(str, allowed))})")
+    kept = [c for c in cells if all(p is None or c[k] in p for k, p in enumerate(picks))]
+    if not kept:
+        raise ValueError("sweep table4: --activations/--layers/--nodes keep no cell")
+    return kept
 
 
 def _run_local(specs: list[dict], npz: Path, workers: int) -> list[dict]:
@@ -301,9 +329,10 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep and write the tables."""
     out = Path(args.out)
+    cells = grid(args)  # a bad selection is refused before anything is read or written
     out.mkdir(parents=True, exist_ok=True)
     arrays, npz = prepare(args, out)
-    specs = [{**s, "out": str(out.resolve())} for s in grid(args)]
+    specs = [{**s, "out": str(out.resolve())} for s in cells]
     t0 = time.perf_counter()
     if args.engine == "ray":
         rows = _run_ray(specs, arrays, args.address, args.workers)
