@@ -70,6 +70,7 @@ class BridgeRecipe:
     skip: str = "linear"  # linear | none: learn the residual of g ~ a x(t) + b
     drop_head: float = 0.15  # leave out the rows before a rest near this fraction (0: none)
     seed: int = 0
+    stance_min: float | None = 5.0  # stance gate, N (bridge.stance_min): see gate()
 
     def to_dict(self) -> dict:
         """Plain dict for metrics files."""
@@ -166,9 +167,14 @@ def train_bridge(w_tr: np.ndarray, t_tr: np.ndarray, w_va: np.ndarray, t_va: np.
     t0 = time.perf_counter()
     if recipe.skip not in ("linear", "none"):
         raise ValueError(f"unknown skip {recipe.skip!r}: linear | none")
-    line = fit_line(w_tr, t_tr) if recipe.skip == "linear" else (0.0, 0.0)
     if recipe.skip == "linear":
         path_gain(recipe.activation)  # refuse an activation that cannot carry the line early
+    w_tr, t_tr = in_stance(w_tr, t_tr, recipe.stance_min)
+    w_va, t_va = in_stance(w_va, t_va, recipe.stance_min)
+    if len(w_tr) == 0:
+        raise ValueError(f"no training window is in stance: each holds a stage-1 value below "
+                         f"the stance gate ({recipe.stance_min} N)")
+    line = fit_line(w_tr, t_tr) if recipe.skip == "linear" else (0.0, 0.0)
     seeds = [recipe.seed + k for k in range(max(1, recipe.ensemble))]
     tasks = [(w_tr, t_tr, w_va, t_va, recipe.to_dict(), s, line) for s in seeds]
     results: list[tuple[dict, dict]] = []
@@ -265,9 +271,31 @@ def add_linear_skip(model: MLP, line: tuple[float, float], centre: float = 0.0) 
     return out
 
 
-def evaluate_windows(model: MLP, w: np.ndarray, t: np.ndarray) -> tuple[dict, np.ndarray]:
-    """Scores and predictions of a raw-window bridge on windows ``w`` against targets ``t``."""
-    p = predict(model, torch.tensor(w, dtype=torch.float32))
+def in_stance(w: np.ndarray, t: np.ndarray, stance_min: float | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The windows (and their targets) whose every stage-1 value is at least ``stance_min``,
+    N: the ones a gated bridge answers, so the only ones it is trained on."""
+    if stance_min is None or len(w) == 0:
+        return w, t
+    keep = w.min(axis=1) >= stance_min
+    return w[keep], t[keep]
+
+
+def gate(p: np.ndarray, w: np.ndarray, stance_min: float | None) -> np.ndarray:
+    """The deployed two-stage estimate: the bridge's predictions ``p`` where its window ``w``
+    is in stance, the newest stage-1 value where a value in it is below ``stance_min`` (N;
+    flight, or a window reaching back into one). grf-infer applies the same rule
+    (``bridge.stance_min``)."""
+    if stance_min is None or len(w) == 0:
+        return p
+    return np.where(w.min(axis=1) < stance_min, w[:, -1], p)
+
+
+def evaluate_windows(model: MLP, w: np.ndarray, t: np.ndarray,
+                     stance_min: float | None = None) -> tuple[dict, np.ndarray]:
+    """Scores and predictions of a raw-window bridge on windows ``w`` against targets ``t``,
+    gated at ``stance_min`` (N, see :func:`gate`)."""
+    p = gate(predict(model, torch.tensor(w, dtype=torch.float32)), w, stance_min)
     return scores(p, t), p
 
 
@@ -301,7 +329,7 @@ def seed_spread(x: np.ndarray, y: np.ndarray, recipe: BridgeRecipe, members: int
     for k in range(members):
         single = replace(recipe, ensemble=1, seed=first_seed + k)
         model, _, _ = train_bridge(w_tr, t_tr, w_te[:0], t_te[:0], single, jobs)
-        preds.append(evaluate_windows(model, w_te, t_te)[1])
+        preds.append(evaluate_windows(model, w_te, t_te, recipe.stance_min)[1])
     p = np.asarray(preds)
 
     def mse(q: np.ndarray) -> float:

@@ -18,6 +18,7 @@ a dict with these keys (any stage may be absent or ``None``)::
       "bridge_features": BRIDGE_FEATURES-like dict,
       "stage1_prior": {"kind": "static_map", ...} or None,   # grf_train.prior
       "stage1_output_min": 0.0 or None,     # floor of the stage-1 estimate, N
+      "bridge_stance_min": 5.0 or None,     # the bridge's stance gate, N
       "info": {...},                        # provenance, JSON-serialisable
       ...                                   # anything else (epoch, optimiser state) is ignored
     }
@@ -100,6 +101,9 @@ class Mlp(nn.Module):
         self.prior: nn.Module | None = None
         #: Floor of the output (after the prior), N; None: none. NaN outputs pass through.
         self.output_min: float | None = None
+        #: Bridge stance gate, N; None: none. Where any input (a stage-1 value) is below it,
+        #: the output is the newest input (the last column) instead of the network's.
+        self.stance_min: float | None = None
 
     def set_norm(
         self,
@@ -146,6 +150,9 @@ class Mlp(nn.Module):
             y = (y.double() + self.prior(raw).unsqueeze(-1)).to(y.dtype)
         if self.output_min is not None:
             y = torch.where(y < self.output_min, torch.full_like(y, self.output_min), y)
+        if self.stance_min is not None:
+            closed = (raw < self.stance_min).any(dim=1, keepdim=True)
+            y = torch.where(closed, raw[:, -1:].to(y.dtype), y)
         return y
 
 
@@ -278,6 +285,11 @@ def save_model(
             if not np.isfinite(floor):
                 raise ValueError(f"stage1.output_min: {floor} is not a finite force (N)")
             metadata["stage1.output_min"] = json.dumps(float(floor))
+        gate = getattr(net, "stance_min", None) if isinstance(net, Mlp) else None
+        if stage == "bridge" and gate is not None:
+            if not np.isfinite(gate):
+                raise ValueError(f"bridge.stance_min: {gate} is not a finite force (N)")
+            metadata["bridge.stance_min"] = json.dumps(float(gate))
     if info is not None:
         metadata["info"] = json.dumps(info, default=str)
     _atomic_write(path, tensors, metadata, force)
@@ -300,8 +312,8 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
 def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a ``grf-mlp/1`` file back: ``{"stage1": Mlp|None, "bridge": Mlp|None,
     "stage1_features": dict|None, "bridge_features": dict|None, "stage1_prior": dict|None,
-    "stage1_output_min": float|None, "info": dict|None}`` (the stage-1 Mlp carries its prior
-    and floor)."""
+    "stage1_output_min": float|None, "bridge_stance_min": float|None, "info": dict|None}`` (the
+    stage-1 Mlp carries its prior and floor, the bridge Mlp its stance gate)."""
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
@@ -336,6 +348,10 @@ def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     if "stage1.output_min" in meta and out["stage1"] is not None:
         out["stage1_output_min"] = float(json.loads(meta["stage1.output_min"]))
         out["stage1"].output_min = out["stage1_output_min"]
+    out["bridge_stance_min"] = None
+    if "bridge.stance_min" in meta and out["bridge"] is not None:
+        out["bridge_stance_min"] = float(json.loads(meta["bridge.stance_min"]))
+        out["bridge"].stance_min = out["bridge_stance_min"]
     return out
 
 
@@ -390,6 +406,8 @@ def save_checkpoint(
         ckpt[stage] = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
         ckpt[f"{stage}_arch"] = {"sizes": list(net.sizes), "activation": net.activation}
         ckpt[f"{stage}_features"] = dict(feats if feats is not None else default)
+    if bridge is not None and getattr(bridge, "stance_min", None) is not None:
+        ckpt["bridge_stance_min"] = float(bridge.stance_min)
     ckpt.update(dict(extra or {}))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -431,6 +449,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     out["stage1_output_min"] = ckpt.get("stage1_output_min")
     if out["stage1_output_min"] is not None and out["stage1"] is not None:
         out["stage1"].output_min = float(out["stage1_output_min"])
+    out["bridge_stance_min"] = ckpt.get("bridge_stance_min")
+    if out["bridge_stance_min"] is not None and out["bridge"] is not None:
+        out["bridge"].stance_min = float(out["bridge_stance_min"])
     if not found:
         raise ValueError(f"{path}: checkpoint holds neither stage1 nor bridge")
     return out

@@ -143,3 +143,42 @@ def test_seed_spread_scores_singles_groups_and_their_average() -> None:
     # the average of networks never scores worse than their mean score (Jensen)
     assert sp["all"] <= float(np.mean(sp["single"])) + 1e-12
     assert all(g <= max(sp["single"]) for g in sp["groups"])
+
+
+def test_stance_gate_trains_on_stance_windows_and_both_engines_pass_stage1_through(
+        tmp_path: Path) -> None:
+    x, y = _series(6000)
+    x[3000:3100] = 0.0  # 100 ms of flight: stage 1 floored at 0 N, the load cell at 0 N
+    y[3000:3100] = 0.0
+    count, interval = 5, 20
+    span = (count - 1) * interval
+    w, t, _ = windows(x, y, [(0, len(x))], count, interval)
+    r = BridgeRecipe(count=count, interval_ms=interval, hidden=(8, 8), epochs=3, ensemble=1,
+                     batch=128)
+    assert r.stance_min == 5.0  # the default gate
+    model, _, _ = train_bridge(w, t, w[:0], t[:0], r)
+    closed = w.min(axis=1) < r.stance_min
+    assert closed.sum() == 100 + span  # the flight and the windows reaching back into it
+    s, pred = evaluate_windows(model, w, t, r.stance_min)
+    np.testing.assert_array_equal(pred[closed], w[closed, -1])
+    free = evaluate_windows(model, w, t)[1]
+    assert np.abs(free[closed]).min() > 1.0, "ungated, the bridge does not say 0 in flight"
+    np.testing.assert_array_equal(pred[~closed], free[~closed])
+    with pytest.raises(ValueError, match="no training window is in stance"):
+        train_bridge(w, t, w[:0], t[:0], BridgeRecipe(**{**r.to_dict(), "hidden": (8, 8),
+                                                         "stance_min": 1e6}))
+    # The file carries the gate; torch and grf-infer both apply it.
+    net = to_format(model)
+    net.stance_min = r.stance_min
+    spec = {"count": count, "interval_ms": interval, "period_ms": 1}
+    path = weights.save_model(tmp_path / "b.safetensors", bridge=net, bridge_features=spec)
+    back = weights.load_model(path)
+    assert back["bridge_stance_min"] == 5.0 and back["bridge"].stance_min == 5.0
+    with torch.no_grad():
+        torch_pred = back["bridge"](torch.tensor(w, dtype=torch.float32)).numpy().ravel()
+    np.testing.assert_allclose(torch_pred, pred, atol=1e-4)
+    grf_rs = pytest.importorskip("grf_rs")
+    rust = grf_rs.Estimator(str(path)).bridge_series(x)
+    np.testing.assert_allclose(rust[span:], pred, atol=1e-4)
+    ckpt = weights.save_checkpoint(tmp_path / "b.pt", bridge=back["bridge"], bridge_features=spec)
+    assert weights.load_checkpoint(ckpt)["bridge"].stance_min == 5.0

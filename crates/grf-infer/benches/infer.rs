@@ -17,10 +17,10 @@ fn nets() -> (Stage1Net, BridgeNet) {
         prior: None,
         output_min: None,
     };
-    let b = BridgeNet {
-        mlp: Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2).unwrap(),
-        features: BridgeFeatures::paper(),
-    };
+    let b = BridgeNet::new(
+        Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2).unwrap(),
+        BridgeFeatures::paper(),
+    );
     (s1, b)
 }
 

@@ -11,7 +11,8 @@ pub struct Estimate {
     /// Stage-1 estimate (simulation-trained network, or an observer's estimate), N.
     pub stage1: f64,
     /// Stage-2 (Sim2Real bridge) estimate, N; NaN when the estimator has no bridge or the
-    /// estimate is invalid.
+    /// estimate is invalid. Equal to `stage1` while the bridge's stance gate is closed
+    /// (`BridgeNet::stance_min`: a stage-1 value in its window below the gate).
     pub bridged: f64,
     /// False when the input (or the network output) was not finite: the values are NaN then.
     pub valid: bool,

@@ -6,7 +6,7 @@
 //! - [`ModelFile`]: the loader (typed [`LoadError`]s, never panics on bad bytes).
 //! - [`TwoStageEstimator`]: stage 1 on joint-state histories plus the optional Sim2Real bridge,
 //!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules.
-//! - [`bench`]: timing helpers for any [`GrfEstimator`].
+//! - [`bench`](mod@bench): timing helpers for any [`GrfEstimator`].
 
 #![warn(missing_docs)]
 

@@ -100,10 +100,10 @@ fn bench(
     };
     let mut b = match b {
         Some(b) => b,
-        None => BridgeNet {
-            mlp: Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2)?,
-            features: BridgeFeatures::paper(),
-        },
+        None => BridgeNet::new(
+            Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2)?,
+            BridgeFeatures::paper(),
+        ),
     };
     let want = match isa {
         "auto" => Isa::detect(),

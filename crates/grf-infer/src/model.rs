@@ -47,10 +47,11 @@ impl Stage1Net {
     }
 }
 
-/// Parse the `stage1.output_min` value: a finite number, N.
-fn parse_output_min(text: &str) -> Result<f32, LoadError> {
+/// Parse a force-valued metadata entry (`stage1.output_min`, `bridge.stance_min`): a finite
+/// number, N.
+fn parse_force(key: &str, text: &str) -> Result<f32, LoadError> {
     let err = |reason: String| LoadError::Metadata {
-        key: "stage1.output_min".into(),
+        key: key.into(),
         reason,
     };
     let v: f64 = text
@@ -70,6 +71,35 @@ pub struct BridgeNet {
     pub mlp: Mlp,
     /// The window of stage-1 outputs it reads.
     pub features: BridgeFeatures,
+    /// Stance gate (`bridge.stance_min`), N, if any: the bridge answers only while every
+    /// stage-1 value in its window is at least this. Otherwise (flight, or a window reaching
+    /// back into one) the two-stage estimate is the newest stage-1 estimate: a bridge trained
+    /// on stance data would only extrapolate there.
+    pub stance_min: Option<f32>,
+}
+
+impl BridgeNet {
+    /// A bridge without a stance gate.
+    pub fn new(mlp: Mlp, features: BridgeFeatures) -> Self {
+        Self {
+            mlp,
+            features,
+            stance_min: None,
+        }
+    }
+
+    /// Run on the window already in `mlp`'s input (oldest first, newest last), applying the
+    /// stance gate, N. No allocation.
+    #[inline]
+    pub fn run(&mut self) -> f32 {
+        if let Some(m) = self.stance_min {
+            let input = self.mlp.input();
+            if input.iter().any(|&v| v < m) {
+                return input[input.len() - 1];
+            }
+        }
+        self.mlp.run()
+    }
 }
 
 /// A parsed weights file: stage 1, the bridge, or both, and the raw metadata.
@@ -298,7 +328,7 @@ impl ModelFile {
                 None => None,
             };
             let output_min = match metadata.get("stage1.output_min") {
-                Some(text) => Some(parse_output_min(text)?),
+                Some(text) => Some(parse_force("stage1.output_min", text)?),
                 None => None,
             };
             Some(Stage1Net {
@@ -323,7 +353,15 @@ impl ModelFile {
                     ),
                 });
             }
-            Some(BridgeNet { mlp, features })
+            let stance_min = match metadata.get("bridge.stance_min") {
+                Some(text) => Some(parse_force("bridge.stance_min", text)?),
+                None => None,
+            };
+            Some(BridgeNet {
+                mlp,
+                features,
+                stance_min,
+            })
         } else {
             None
         };

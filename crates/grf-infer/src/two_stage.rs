@@ -8,6 +8,11 @@
 //! `max_lag + 1` good ticks for stage 1 (41 for the authors' 40 ms lag), plus `(count - 1) *
 //! interval` ticks for the bridge (380 for 20 x 20 ms).
 //!
+//! # Stance gate
+//! A bridge with `stance_min` ([`BridgeNet::stance_min`]) answers only while its whole window
+//! of stage-1 outputs is at least that force; otherwise the two-stage estimate is the newest
+//! stage-1 estimate (in flight, with stage 1 floored at 0 N, that is 0 N).
+//!
 //! # Bad input
 //! A joint state with a NaN or Inf component gives [`Estimate::INVALID`] (values NaN, `valid =
 //! false`) and is not pushed: the last finite sample is pushed again in its place (sample and
@@ -242,7 +247,7 @@ impl BridgeNet {
                 for (k, d) in input.iter_mut().enumerate() {
                     *d = ring.ago((f.count - 1 - k) * f.step);
                 }
-                let out = self.mlp.run() as f64;
+                let out = self.run() as f64;
                 if out.is_finite() { out } else { f64::NAN }
             })
             .collect()
@@ -278,12 +283,12 @@ impl GrfEstimator for TwoStageEstimator {
         }
         self.last_y = y;
         let bridged = match &mut self.bridge {
-            Some(BridgeNet { mlp, features }) => {
-                let (count, step) = (features.count, features.step);
-                for (k, d) in mlp.input_mut().iter_mut().enumerate() {
+            Some(b) => {
+                let (count, step) = (b.features.count, b.features.step);
+                for (k, d) in b.mlp.input_mut().iter_mut().enumerate() {
                     *d = self.yhist.ago((count - 1 - k) * step);
                 }
-                let b = mlp.run();
+                let b = b.run();
                 if !b.is_finite() {
                     self.good = 0;
                     return Estimate::INVALID;

@@ -396,3 +396,61 @@ fn output_min_floors_stage1_and_keeps_bad_estimates_invalid() {
         );
     }
 }
+
+#[test]
+fn stance_min_gates_the_bridge_to_windows_in_stance() {
+    let bridge = |stance_min: Option<&str>| {
+        let mut m = two_stage_meta();
+        if let Some(v) = stance_min {
+            m.insert("bridge.stance_min".into(), v.into());
+        }
+        ModelFile::from_bytes(&file(&paper_tensors(), m))
+            .unwrap()
+            .bridge
+            .unwrap()
+    };
+    let (mut free, mut gated) = (bridge(None), bridge(Some("5")));
+    assert_eq!(gated.stance_min, Some(5.0));
+    // Stance at 30 N, 100 ms of flight (stage 1 floored at 0), stance again at 35 N.
+    let y: Vec<f64> = (0..2000)
+        .map(|i| match i {
+            0..=799 => 30.0,
+            800..=899 => 0.0,
+            _ => 35.0,
+        })
+        .collect();
+    let (a, b) = (free.series(&y), gated.series(&y));
+    // The paper window spans 380 ticks: it holds a flight sample from tick 800 to 899 + 380.
+    for i in 0..y.len() {
+        if (800..=1279).contains(&i) {
+            assert_eq!(b[i], y[i], "tick {i}: stage 1 passed through");
+        } else {
+            assert!((a[i] - b[i]).abs() < 1e-9, "tick {i}: {} vs {}", a[i], b[i]);
+        }
+    }
+    assert!(
+        a[850].abs() > 1e-3,
+        "the free bridge does not answer 0 in flight"
+    );
+    // The online estimator follows the same rule.
+    let mut m = two_stage_meta();
+    m.insert("bridge.stance_min".into(), "1e9".into());
+    let mut e = TwoStageEstimator::from_bytes(&file(&paper_tensors(), m)).unwrap();
+    use grf_infer::{GrfEstimator, JointState};
+    let est = e.update(&JointState {
+        q: [1.0568, -2.1429],
+        dq: [0.0, 0.0],
+        tau: [-0.675, 3.394],
+    });
+    assert!(est.valid && est.bridged == est.stage1, "{est:?}");
+    // A value that is not a finite number is refused with its key named.
+    for text in ["five", "-inf"] {
+        let mut m = two_stage_meta();
+        m.insert("bridge.stance_min".into(), text.into());
+        let (e, s) = err(&file(&paper_tensors(), m));
+        assert!(
+            matches!(e, LoadError::Metadata { .. }) && s.contains("bridge.stance_min"),
+            "{text}: {s}"
+        );
+    }
+}

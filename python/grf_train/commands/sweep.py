@@ -164,7 +164,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
     recipe = BridgeRecipe(count=count, interval_ms=interval, epochs=spec["epochs"],
                           ensemble=spec.get("ensemble", 1))
     model, _, secs = train_bridge(wtr, ttr, wtr[:0], ttr[:0], recipe)
-    s, _ = evaluate_windows(model, wte, tte)
+    s, _ = evaluate_windows(model, wte, tte, recipe.stance_min)
     path = out / f"table5-{count}x{interval}ms.safetensors"
     weights.save_model(path, bridge=to_format(model),
                        bridge_features={"count": count, "interval_ms": interval, "period_ms": 1},

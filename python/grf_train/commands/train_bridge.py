@@ -69,10 +69,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validation", action="store_true",
                         help="hold out a contiguous validation part for early stopping")
     parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--stance-min", type=parse_force, default=d.stance_min,
+                        help="stance gate, N (default %(default)s; 'none': no gate): the bridge "
+                        "answers, and is trained, only where every stage-1 value in its window "
+                        "is at least this; elsewhere (flight) the two-stage estimate is stage 1's")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for the seeds")
     parser.add_argument("--no-random", action="store_true", help="skip the random-split report")
     parser.add_argument("--quick", action="store_true", help="few epochs, 2 seeds (tests, demo)")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def parse_force(text: str) -> float | None:
+    """A force in N, or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a force in N or 'none'") from None
+    if not np.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite force in N")
+    return v
 
 
 def parse_hidden(text: str) -> tuple[int, ...]:
@@ -93,7 +110,7 @@ def recipe_from_args(args: argparse.Namespace) -> BridgeRecipe:
                      design=args.design, epochs=args.epochs, lr=args.lr,
                      weight_decay=args.weight_decay, batch=args.batch, schedule=args.schedule,
                      ensemble=args.ensemble, validation=args.validation, skip=args.skip,
-                     drop_head=args.drop_head, seed=args.seed)
+                     drop_head=args.drop_head, seed=args.seed, stance_min=args.stance_min)
     if args.quick:
         r.epochs = min(r.epochs, 6)
         r.ensemble = min(r.ensemble, 2)
@@ -167,13 +184,14 @@ def run(args: argparse.Namespace) -> int:
     wva, tva, _ = w["val"]
     wte, tte, rte = w["test"]
     m_c, hists_c, secs_c = train_bridge(wtr, ttr, wva, tva, recipe, args.jobs, bar)
-    s_te, p_te = evaluate_windows(m_c, wte, tte)
-    metrics["contiguous"] = {"test": s_te, "train": evaluate_windows(m_c, wtr, ttr)[0],
+    gate = recipe.stance_min
+    s_te, p_te = evaluate_windows(m_c, wte, tte, gate)
+    metrics["contiguous"] = {"test": s_te, "train": evaluate_windows(m_c, wtr, ttr, gate)[0],
                              "naive_test": _naive(wte, tte), "seconds": secs_c,
                              "train_rows": int(len(wtr)), "val_rows": int(len(wva)),
                              "best_epochs": [h["best_epoch"] for h in hists_c]}
     if len(wva):
-        metrics["contiguous"]["val"] = evaluate_windows(m_c, wva, tva)[0]
+        metrics["contiguous"]["val"] = evaluate_windows(m_c, wva, tva, gate)[0]
     # 2. random row split (the paper's setting; leaks neighbouring windows)
     if not args.no_random:
         wall, tall, _ = windows(x, y, split_by_runs([(h0, n)], runs), recipe.count,
@@ -183,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
             i_tr, i_va = np.concatenate([i_tr, i_va]), i_va[:0]
         m_r, hists_r, secs_r = train_bridge(wall[i_tr], tall[i_tr], wall[i_va], tall[i_va],
                                             recipe, args.jobs, bar)
-        metrics["random"] = {"test": evaluate_windows(m_r, wall[i_te], tall[i_te])[0],
+        metrics["random"] = {"test": evaluate_windows(m_r, wall[i_te], tall[i_te], gate)[0],
                              "seconds": secs_r, "train_rows": int(len(i_tr)),
                              "best_epochs": [h["best_epoch"] for h in hists_r]}
     # 3. deployed bridge: all rows (with --validation: all but the validation part)
@@ -200,8 +218,10 @@ def run(args: argparse.Namespace) -> int:
     info = {"kind": "bridge", "data": str(args.data), "recipe": recipe.to_dict(),
             "contiguous_test": s_te, "trained_on": "all rows" if not recipe.validation else "all rows but the validation part",
             "source": "An & Lee, PeerJ CS 2023 (data DOI 10.5281/zenodo.8219866)"}
+    deployed = to_format(m_f)
+    deployed.stance_min = gate
     model_path = weights.save_model(
-        out / "bridge.safetensors", bridge=to_format(m_f),
+        out / "bridge.safetensors", bridge=deployed,
         bridge_features={"count": recipe.count, "interval_ms": interval, "period_ms": 1},
         info=info, force=True)
     # plot: the contiguous-split model on its test part, the naive estimate for reference
