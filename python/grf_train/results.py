@@ -94,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                 path.unlink()
             _run(["simulate", "--robot", args.robot, "--trajectory", traj, "--samples", str(n),
                   "--seed", str(seed), "--out", str(path)])
-    s1, evals = stage1_step(work / "stage1", sim, test, cubic, rand, args, plots=True)
+    s1, evals = stage1_step(work / "stage1", sim, test, cubic, rand, args, plots=True,
+                            extra=["--watch", str(cubic)])
     if test.exists():
         s1["error_budget"] = error_budget(work / "stage1" / "stage1.safetensors", test, args.robot)
     # Ablation: the same recipe without the static-map prior (the paper's plain network).
@@ -119,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         spread_path.write_text(json.dumps(seed_spread(*real, BridgeRecipe())) + "\n")
     br["seed_spread"] = json.loads(spread_path.read_text())
     br["rest_drift"] = rest_drift(*real)
+    br["gate"] = gate_check(bdir / "bridge.safetensors", real[0])
     sweeps: dict[str, str] = {}
     if not args.skip_sweeps:
         for table, extra in (("table5", []), ("table4", ["--data", str(sim)])):
@@ -377,6 +379,21 @@ def ablation(s1: dict, evals: dict, plain: dict, plain_evals: dict) -> list[str]
     return out
 
 
+def gate_check(model: Path, stage1: np.ndarray) -> dict:
+    """The deployed bridge's stance gate against the real data: the gate (N), the data's lowest
+    stage-1 value (N), and what the network alone answers for a window of flight zeros (N)."""
+    import numpy as np
+    import torch
+
+    from grf_train.weights import load_model
+
+    net = load_model(model)["bridge"]
+    gate, net.stance_min = net.stance_min, None
+    with torch.no_grad():
+        flight = float(net(torch.zeros(1, net.sizes[0])).item())
+    return {"stance_min": gate, "data_min": float(np.min(stage1)), "ungated_flight": flight}
+
+
 def init_table(default_csv: Path, variance_csv: Path) -> str:
     """Markdown rows comparing the Table 4 cells of ``variance_csv`` (``--init variance``) with
     the same cells of ``default_csv`` (nn.Linear's default init)."""
@@ -465,7 +482,15 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
             if st and st["n"] != e["n"]:
                 lines.append(row(name, part, st))
     reached = f"{t_target:.0f} s" if t_target else "not reached within the budget"
-    lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {reached}.", ""]
+    lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {reached}."]
+    wc = (s1.get("watch") or {}).get("logs", {}).get("cubic")
+    if wc:
+        when = (f"after epoch {wc['first_epoch_below']}, {wc['seconds_to_target']:.0f} s of "
+                "training" if wc["seconds_to_target"] is not None else "not reached")
+        lines += [f"Time to reach RMSE < {s1['watch']['target_rmse']:g} N on the cubic moves "
+                  f"(`--watch`: scored after every epoch, {wc['rows']} rows): {when}; "
+                  f"{wc['last_rmse']:.4g} N at the end."]
+    lines += [""]
     budget = s1.get("error_budget")
     if budget:
         lines += [budget, ""]
@@ -493,6 +518,15 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
               f"{c['naive_test']['n']} |",
               "| paper (20 x 20 ms, split not stated) | 0.9949 | | | |", "",
               f"Training wall time (all three fits): {br['seconds']:.0f} s.", ""]
+    g = br.get("gate")
+    if g and g["stance_min"] is not None:
+        lines += [f"Stance gate (`bridge.stance_min`, `train-bridge --stance-min`): "
+                  f"{g['stance_min']:g} N. The bridge answers, and is trained, only where every "
+                  "stage-1 value in its window is at least that; elsewhere (flight, and the "
+                  "window after a touch-down) the two-stage estimate is stage 1's. The head's "
+                  f"lowest stage-1 value is {g['data_min']:.1f} N, so the gate changes nothing "
+                  "above; on a robot that leaves the ground it does: without it this network "
+                  f"answers {g['ungated_flight']:.1f} N for a window of flight zeros.", ""]
     sp = br.get("seed_spread")
     if sp:
         import numpy as np

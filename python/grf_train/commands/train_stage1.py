@@ -32,6 +32,7 @@ from grf_train.prior import StaticMap
 from grf_train.prior import spec_for as prior_spec
 from grf_train.slowset import slow_trajectories
 from grf_train.training import TrainConfig, atomic_write_text, fit, model_from_checkpoint, predict
+from grf_train.watch import Watch
 
 NAME = "train-stage1"
 HELP = "train the stage-1 GRF network on simulated logs (adaptive batch, split by run)"
@@ -96,6 +97,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "map -J^-T tau of --robot's geometry (grf_train.prior), which is added "
                         "back in the exported model; none: the paper's plain network")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--watch", nargs="+", default=[], metavar="LOG",
+                        help="measured logs to score the network on after every epoch (e.g. "
+                        "the cubic evaluation motions): metrics.json reports each one's RMSE "
+                        "per epoch and the training time to reach --watch-target")
+    parser.add_argument("--watch-target", type=float, default=0.01,
+                        help="RMSE target on the watched logs, N (default %(default)s)")
     parser.add_argument("--quick", action="store_true",
                         help=f"small data (<= {QUICK_TRAIN_ROWS} rows), {QUICK_EPOCHS} epochs "
                         f"of fixed batch {QUICK_BATCH} with a cosine decay from {QUICK_LR:g}, "
@@ -338,6 +345,11 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.others_weight <= 1.0:
         raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     torch.set_num_threads(max(1, args.threads))
+    prior = make_prior(args)
+    watch = None
+    if args.watch:
+        base = prior.numpy if prior is not None else (lambda v: np.zeros(len(v)))
+        watch = Watch(args.watch, base, args.output_min, args.watch_target)
     x, y, runs, sources, settled, flight = gather(args)
     i_tr, i_va, how = split(runs, args.val_fraction, args.seed)
     if len(i_tr) == 0 or len(i_va) == 0:
@@ -361,7 +373,6 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--train-on {args.train_on}: no rows left (needs a contact column)")
     cfg = config_from_args(args)
     xt = torch.tensor(x, dtype=torch.float32)
-    prior = make_prior(args)
     # With a prior the network learns the residual y - prior(x); predictions add it back.
     base = prior.numpy(x) if prior is not None else np.zeros(len(y))
     yt = torch.tensor(y - base, dtype=torch.float32)
@@ -380,12 +391,14 @@ def run(args: argparse.Namespace) -> int:
                      "val_rows": int(len(i_va)), "config": cfg.to_dict(),
                      "architecture": describe(model), "target": args.target,
                      "data_seconds": time.perf_counter() - t_start}
+    if watch is not None:
+        watch.start()
     try:
         hist = fit(model, xt[i_tr], yt[i_tr], xt[i_va], yt[i_va], cfg, ckpt_path,
                    progress=not args.json or sys.stderr.isatty(), desc="stage 1",
                    resume=resume, features=weights.STAGE1_FEATURES,
                    prior=prior.spec if prior is not None else None, w_train=w_tr,
-                   output_min=args.output_min)
+                   output_min=args.output_min, on_epoch=watch)
     except KeyboardInterrupt:
         if ckpt_path.exists():
             ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
@@ -410,6 +423,8 @@ def run(args: argparse.Namespace) -> int:
                     "train_seconds": hist.seconds,
                     "seconds": time.perf_counter() - t_start,
                     "epochs_done": len(hist.epochs)})
+    if watch is not None:
+        metrics["watch"] = watch.summary()
     path = _write_outputs(out, model, metrics, prior, args.output_min)
     n_plot = min(len(i_va), 10_000)
     plot = estimate_vs_measured(out / "stage1.png", np.arange(n_plot) / 1000.0,
@@ -424,4 +439,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"stage 1 ({describe(model)}), {how}: validation {fmt(s_va)}")
         print(f"{len(hist.epochs)} epochs in {hist.seconds:.1f} s ({hist.stopped}); "
               f"wrote {path}, {out / 'metrics.json'}, {ckpt_path}, {plot}")
+        for name, w in (metrics.get("watch") or {}).get("logs", {}).items():
+            when = (f"below {args.watch_target:g} N after epoch {w['first_epoch_below']} "
+                    f"({w['seconds_to_target']:.1f} s)" if w["seconds_to_target"] is not None
+                    else f"not below {args.watch_target:g} N")
+            print(f"watch {name}: RMSE {w['last_rmse']:.4g} N at the end, {when}")
     return 0 if math.isfinite(s_va["rmse"]) else 1

@@ -1,0 +1,58 @@
+"""``train-stage1 --watch``: the network scored on extra logs after every epoch, and the training
+time to reach the target on them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from grf_train.cli import main
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    d = tmp_path_factory.mktemp("watch")
+    sim, cubic = d / "sim.csv", d / "cubic.csv"
+    assert main(["simulate", "--robot", "authors", "--trajectory", "sine-grid", "--samples",
+                 "8000", "--seed", "5", "--out", str(sim), "--no-progress"]) == 0
+    assert main(["simulate", "--robot", "authors", "--trajectory", "cubic", "--samples", "3000",
+                 "--seed", "6", "--out", str(cubic), "--no-progress"]) == 0
+    return sim, cubic
+
+
+def _train(sim: Path, out: Path, *extra: str) -> dict:
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--epochs",
+                 "3", "--json", *extra]) == 0
+    return json.loads((out / "metrics.json").read_text())["watch"]
+
+
+def test_watch_scores_every_epoch_and_reports_the_time_to_target(
+        logs: tuple[Path, Path], tmp_path: Path) -> None:
+    sim, cubic = logs
+    w = _train(sim, tmp_path / "a", "--watch", str(cubic), "--watch-target", "1e6")
+    assert [r["epoch"] for r in w["epochs"]] == [0, 1, 2]
+    assert all(r["cubic"] > 0 for r in w["epochs"])
+    assert all(b["seconds"] > a["seconds"] for a, b in zip(w["epochs"], w["epochs"][1:],
+                                                           strict=False))
+    c = w["logs"]["cubic"]
+    assert c["rows"] > 2000 and c["last_rmse"] == w["epochs"][-1]["cubic"]
+    # Any RMSE is below 1e6 N: reached after the first epoch, at that epoch's time.
+    assert c["first_epoch_below"] == 0 and c["seconds_to_target"] == w["epochs"][0]["seconds"]
+    # The same run's scores, a target no 3-epoch network reaches.
+    never = _train(sim, tmp_path / "b", "--watch", str(cubic), "--watch-target", "1e-9")
+    assert never["logs"]["cubic"]["seconds_to_target"] is None
+    assert never["logs"]["cubic"]["first_epoch_below"] is None
+
+
+def test_a_bad_watched_log_is_refused_before_training(logs: tuple[Path, Path],
+                                                      tmp_path: Path) -> None:
+    sim, _ = logs
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,q1\n0,1\n")
+    out = tmp_path / "out"
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick",
+                 "--watch", str(bad)]) != 0
+    assert not (out / "stage1.safetensors").exists()
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick",
+                 "--watch", str(sim), "--watch-target", "0"]) != 0
