@@ -485,10 +485,13 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
     lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {reached}."]
     wc = (s1.get("watch") or {}).get("logs", {}).get("cubic")
     if wc:
-        when = (f"after epoch {wc['first_epoch_below']}, {wc['seconds_to_target']:.0f} s of "
-                "training" if wc["seconds_to_target"] is not None else "not reached")
+        def at(epoch: int | None, seconds: float | None) -> str:
+            return "not reached" if epoch is None else f"epoch {epoch}, {seconds:.0f} s"
         lines += [f"Time to reach RMSE < {s1['watch']['target_rmse']:g} N on the cubic moves "
-                  f"(`--watch`: scored after every epoch, {wc['rows']} rows): {when}; "
+                  f"(`--watch`: scored after every epoch, {wc['rows']} rows): first below at "
+                  f"{at(wc['first_epoch_below'], wc['seconds_to_target'])} of training (the "
+                  "static-map prior carries most of the GRF from the start), below for good "
+                  f"from {at(wc['stays_below_from_epoch'], wc['seconds_to_stay_below'])}; "
                   f"{wc['last_rmse']:.4g} N at the end."]
     lines += [""]
     budget = s1.get("error_budget")
@@ -575,14 +578,14 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                       "GRF's std, about 4.4 N here) did not start to learn within 240 s: "
                       "without normalisation layers or residual connections, a stack that "
                       "deep trains slowly from the default initialisation. `sweep table4 --init "
-                      "variance` (`grf_train.models.VARIANCE_GAIN`) lets them learn: on the "
-                      "same data, 90 s of the same schedule took swish 27x16 to 0.64 N and "
-                      "softsign 27x8 to 1.28 N, but softsign 3x32 to 1.08 N in 60 s against "
-                      "0.62 N with the default, so the table stays on the default.", ""]
+                      "variance` (`grf_train.models.VARIANCE_GAIN`) lets most of them learn "
+                      "(below), but it costs the shallow softsign nets (3x32: 1.08 N in 60 s "
+                      "against 0.62 N with the default), so the table stays on the default.",
+                      ""]
             if "table4-init" in sweeps:
                 lines += ["The 27-layer cells again with `--init variance`, same data and "
                           "budget (`sweep table4 --init variance --layers 27`):", "",
-                          sweeps["table4-init"], ""]
+                          sweeps["table4-init"].rstrip("\n"), ""]
     return "\n".join(lines) + "\n"
 
 

@@ -3,14 +3,14 @@
 ``train-stage1 --watch cubic.csv`` answers "how long does training take to reach the target on
 these motions": after each epoch the network (with its prior and output floor, as exported) is
 scored on every row of each watched log that has a full feature history, and the first epoch
-whose RMSE is below ``--watch-target`` is reported with its training time. The time excludes the
-watch's own scoring; the ``--max-seconds`` budget does not (it is wall time).
+whose RMSE is below ``--watch-target`` is reported with its training time, as is the epoch from
+which it stays below. Times are the training history's (wall time from the first epoch's start),
+which includes the watch's own scoring (a few milliseconds per epoch for a 12,000-row log).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -42,38 +42,39 @@ class Watch:
                 raise ValueError(f"--watch {p}: two watched logs are named {name!r}")
             self.logs[name] = (torch.tensor(x, dtype=torch.float32), base(x), y)
         self.epochs: list[dict] = []
-        self._t0 = time.perf_counter()
-        self._own = 0.0  # seconds spent scoring, left out of the reported training time
-
-    def start(self) -> None:
-        """Mark the start of training (the reported times count from here)."""
-        self._t0, self._own = time.perf_counter(), 0.0
 
     def __call__(self, epoch: int, model: MLP) -> None:
         """Score ``model`` on every watched log (``fit``'s ``on_epoch`` hook)."""
-        t = time.perf_counter()
-        rec: dict = {"epoch": epoch, "seconds": t - self._t0 - self._own}
+        rec: dict = {"epoch": epoch}
         for name, (x, base, y) in self.logs.items():
             p = predict(model, x) + base
             if self.floor is not None:
                 p = np.where(p < self.floor, self.floor, p)
             rec[name] = float(np.sqrt(np.mean((p - y) ** 2)))
         self.epochs.append(rec)
-        self._own += time.perf_counter() - t
 
-    def summary(self) -> dict:
-        """Per log: rows, the last and best RMSE (N), and the first epoch (and training seconds)
-        below the target, or None where it was not reached."""
+    def summary(self, history: list[dict]) -> dict:
+        """Per log: rows, the last and best RMSE (N), the first epoch below the target and the
+        first from which every later one stays below, each with its training seconds (from
+        ``history``, ``fit``'s per-epoch records), None where not reached."""
+        secs = {r["epoch"]: r["seconds"] for r in history}
+        for r in self.epochs:
+            r["seconds"] = secs.get(r["epoch"])
         out: dict = {"target_rmse": self.target, "logs": {}}
         for name, (x, _, _) in self.logs.items():
             series = [(r["epoch"], r["seconds"], r[name]) for r in self.epochs]
             hit = next((s for s in series if s[2] < self.target), None)
+            above = [k for k, s in enumerate(series) if not s[2] < self.target]  # NaN: above
+            k_stay = above[-1] + 1 if above else 0
+            stay = series[k_stay] if k_stay < len(series) else None
             out["logs"][name] = {
                 "rows": int(len(x)),
                 "last_rmse": series[-1][2] if series else None,
                 "best_rmse": min(s[2] for s in series) if series else None,
                 "first_epoch_below": hit[0] if hit else None,
                 "seconds_to_target": hit[1] if hit else None,
+                "stays_below_from_epoch": stay[0] if stay else None,
+                "seconds_to_stay_below": stay[1] if stay else None,
             }
         out["epochs"] = self.epochs
         return out

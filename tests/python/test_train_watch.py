@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from grf_train.cli import main
 
@@ -39,10 +40,24 @@ def test_watch_scores_every_epoch_and_reports_the_time_to_target(
     assert c["rows"] > 2000 and c["last_rmse"] == w["epochs"][-1]["cubic"]
     # Any RMSE is below 1e6 N: reached after the first epoch, at that epoch's time.
     assert c["first_epoch_below"] == 0 and c["seconds_to_target"] == w["epochs"][0]["seconds"]
+    assert c["stays_below_from_epoch"] == 0
     # The same run's scores, a target no 3-epoch network reaches.
     never = _train(sim, tmp_path / "b", "--watch", str(cubic), "--watch-target", "1e-9")
     assert never["logs"]["cubic"]["seconds_to_target"] is None
     assert never["logs"]["cubic"]["first_epoch_below"] is None
+    assert never["logs"]["cubic"]["stays_below_from_epoch"] is None
+
+
+def test_the_epoch_from_which_a_log_stays_below_the_target() -> None:
+    from grf_train.watch import Watch
+
+    w = Watch([], lambda v: v, None, 0.01)
+    w.logs["cubic"] = (np.zeros((5, 14)), np.zeros(5), np.zeros(5))
+    w.epochs = [{"epoch": k, "cubic": r} for k, r in enumerate([0.02, 0.008, 0.012, 0.009, 0.007])]
+    c = w.summary([{"epoch": k, "seconds": 10.0 * (k + 1)} for k in range(5)])["logs"]["cubic"]
+    assert (c["first_epoch_below"], c["seconds_to_target"]) == (1, 20.0)
+    assert (c["stays_below_from_epoch"], c["seconds_to_stay_below"]) == (3, 40.0)
+    assert c["best_rmse"] == 0.007 and c["last_rmse"] == 0.007
 
 
 def test_a_bad_watched_log_is_refused_before_training(logs: tuple[Path, Path],

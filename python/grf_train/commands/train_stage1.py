@@ -391,8 +391,6 @@ def run(args: argparse.Namespace) -> int:
                      "val_rows": int(len(i_va)), "config": cfg.to_dict(),
                      "architecture": describe(model), "target": args.target,
                      "data_seconds": time.perf_counter() - t_start}
-    if watch is not None:
-        watch.start()
     try:
         hist = fit(model, xt[i_tr], yt[i_tr], xt[i_va], yt[i_va], cfg, ckpt_path,
                    progress=not args.json or sys.stderr.isatty(), desc="stage 1",
@@ -424,7 +422,7 @@ def run(args: argparse.Namespace) -> int:
                     "seconds": time.perf_counter() - t_start,
                     "epochs_done": len(hist.epochs)})
     if watch is not None:
-        metrics["watch"] = watch.summary()
+        metrics["watch"] = watch.summary(hist.epochs)
     path = _write_outputs(out, model, metrics, prior, args.output_min)
     n_plot = min(len(i_va), 10_000)
     plot = estimate_vs_measured(out / "stage1.png", np.arange(n_plot) / 1000.0,
