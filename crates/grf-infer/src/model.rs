@@ -47,8 +47,19 @@ impl Stage1Net {
     }
 }
 
-/// Parse a force-valued metadata entry (`stage1.output_min`, `bridge.stance_min`): a finite
-/// number, N.
+/// An optional force-valued metadata entry (`stage1.output_min`, `bridge.stance_min`): absent,
+/// or a finite number, N.
+fn optional_force(
+    metadata: &BTreeMap<String, String>,
+    key: &str,
+) -> Result<Option<f32>, LoadError> {
+    metadata
+        .get(key)
+        .map(|text| parse_force(key, text))
+        .transpose()
+}
+
+/// Parse a force-valued metadata entry: a finite number, N.
 fn parse_force(key: &str, text: &str) -> Result<f32, LoadError> {
     let err = |reason: String| LoadError::Metadata {
         key: key.into(),
@@ -327,10 +338,7 @@ impl ModelFile {
                 Some(json) => Some(StaticMapPrior::parse(json, &features)?),
                 None => None,
             };
-            let output_min = match metadata.get("stage1.output_min") {
-                Some(text) => Some(parse_force("stage1.output_min", text)?),
-                None => None,
-            };
+            let output_min = optional_force(&metadata, "stage1.output_min")?;
             Some(Stage1Net {
                 mlp,
                 features,
@@ -353,10 +361,7 @@ impl ModelFile {
                     ),
                 });
             }
-            let stance_min = match metadata.get("bridge.stance_min") {
-                Some(text) => Some(parse_force("bridge.stance_min", text)?),
-                None => None,
-            };
+            let stance_min = optional_force(&metadata, "bridge.stance_min")?;
             Some(BridgeNet {
                 mlp,
                 features,

@@ -29,6 +29,7 @@ from grf_train.bridge import (
     train_bridge,
     windows,
 )
+from grf_train.commands import force_or_none
 from grf_train.data import DataError, check_history, detect_kind, read_log, read_sim2real, run_ids
 from grf_train.data import run_segments as runs_of
 from grf_train.metrics import fmt
@@ -69,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validation", action="store_true",
                         help="hold out a contiguous validation part for early stopping")
     parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--stance-min", type=parse_force, default=d.stance_min,
+    parser.add_argument("--stance-min", type=force_or_none, default=d.stance_min,
                         help="stance gate, N (default %(default)s; 'none': no gate): the bridge "
                         "answers, and is trained, only where every stage-1 value in its window "
                         "is at least this; elsewhere (flight) the two-stage estimate is stage 1's")
@@ -77,19 +78,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-random", action="store_true", help="skip the random-split report")
     parser.add_argument("--quick", action="store_true", help="few epochs, 2 seeds (tests, demo)")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
-
-
-def parse_force(text: str) -> float | None:
-    """A force in N, or ``none``."""
-    if text.strip().lower() == "none":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a force in N or 'none'") from None
-    if not np.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite force in N")
-    return v
 
 
 def parse_hidden(text: str) -> tuple[int, ...]:

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from grf_train import weights
+from grf_train.commands import force_or_none
 from grf_train.data import DataError, read_log, run_ids, stage1_features
 from grf_train.metrics import fmt, scores
 from grf_train.models import MLP, describe, to_format
@@ -89,7 +90,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "out, with this loss weight (0: leave them out; default 0, "
                         f"{QUICK_OTHERS_WEIGHT:g} with --quick), so flight estimates stay "
                         "bounded while settled stance sets the fit")
-    parser.add_argument("--output-min", type=output_floor, default=0.0,
+    parser.add_argument("--output-min", type=force_or_none, default=0.0,
                         help="floor of the exported estimate, N (default 0: a point foot only "
                         "pushes, so flight estimates cannot go negative); none: no floor")
     parser.add_argument("--prior", choices=["static-map", "none"], default="static-map",
@@ -127,19 +128,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
-
-
-def output_floor(text: str) -> float | None:
-    """``--output-min``: a finite force in N, or ``none``."""
-    if text.strip().lower() == "none":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a force in N or none") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite force in N or none")
-    return v
 
 
 def parse_ranges(text: str) -> dict[str, tuple[float, float]]:
