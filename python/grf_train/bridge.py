@@ -70,7 +70,9 @@ class BridgeRecipe:
     skip: str = "linear"  # linear | none: learn the residual of g ~ a x(t) + b
     drop_head: float = 0.15  # leave out the rows before a rest near this fraction (0: none)
     seed: int = 0
-    stance_min: float | None = 5.0  # stance gate, N (bridge.stance_min): see gate()
+    # Stance gate (bridge.stance_min, see gate()): N, None for no gate, or "auto" for
+    # STANCE_AUTO_FRACTION of the training part's median stage-1 value (stance_gate()).
+    stance_min: float | str | None = "auto"
 
     def to_dict(self) -> dict:
         """Plain dict for metrics files."""
@@ -134,6 +136,24 @@ def head_cut(x: np.ndarray, fraction: float, limit: int) -> int:
     return h if 0 < h < limit else 0
 
 
+#: ``stance_min = "auto"``: the gate is this fraction of the median stage-1 value the bridge is
+#: trained on (4.6 N on the real head), so it scales with the robot's weight: far below any
+#: stance force, far above a floored flight estimate.
+STANCE_AUTO_FRACTION = 0.1
+
+
+def stance_gate(setting: float | str | None, stage1: np.ndarray) -> float | None:
+    """The stance gate (N, or None) a recipe's ``stance_min`` gives on training stage-1 values:
+    ``"auto"`` is :data:`STANCE_AUTO_FRACTION` of their median (no gate when that is not
+    positive), a number or None is taken as it is."""
+    if setting != "auto":
+        if isinstance(setting, str):
+            raise ValueError(f"stance_min {setting!r}: a force in N, 'auto' or None")
+        return setting
+    med = float(np.median(stage1)) if len(stage1) else 0.0
+    return round(STANCE_AUTO_FRACTION * med, 3) if med > 0 else None
+
+
 def _train_member(args: tuple) -> tuple[dict, dict]:
     """One seed: returns (raw-input model state + arch, history). Runs in a worker process."""
     w_tr, t_tr, w_va, t_va, recipe_d, seed, line = args
@@ -169,11 +189,12 @@ def train_bridge(w_tr: np.ndarray, t_tr: np.ndarray, w_va: np.ndarray, t_va: np.
         raise ValueError(f"unknown skip {recipe.skip!r}: linear | none")
     if recipe.skip == "linear":
         path_gain(recipe.activation)  # refuse an activation that cannot carry the line early
-    w_tr, t_tr = in_stance(w_tr, t_tr, recipe.stance_min)
-    w_va, t_va = in_stance(w_va, t_va, recipe.stance_min)
+    gate_n = stance_gate(recipe.stance_min, w_tr[:, -1])
+    w_tr, t_tr = in_stance(w_tr, t_tr, gate_n)
+    w_va, t_va = in_stance(w_va, t_va, gate_n)
     if len(w_tr) == 0:
         raise ValueError(f"no training window is in stance: each holds a stage-1 value below "
-                         f"the stance gate ({recipe.stance_min} N)")
+                         f"the stance gate ({gate_n} N)")
     line = fit_line(w_tr, t_tr) if recipe.skip == "linear" else (0.0, 0.0)
     seeds = [recipe.seed + k for k in range(max(1, recipe.ensemble))]
     tasks = [(w_tr, t_tr, w_va, t_va, recipe.to_dict(), s, line) for s in seeds]
@@ -325,6 +346,7 @@ def seed_spread(x: np.ndarray, y: np.ndarray, recipe: BridgeRecipe, members: int
     w_te, t_te, _ = windows(x, y, [(c2, len(x))], recipe.count, recipe.interval_ms)
     if len(w_tr) == 0 or len(w_te) == 0:
         raise ValueError("too few rows for a contiguous train and test part")
+    recipe = replace(recipe, stance_min=stance_gate(recipe.stance_min, x[h0:c2]))
     preds = []
     for k in range(members):
         single = replace(recipe, ensemble=1, seed=first_seed + k)

@@ -524,7 +524,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
     g = br.get("gate")
     if g and g["stance_min"] is not None:
         lines += [f"Stance gate (`bridge.stance_min`, `train-bridge --stance-min`): "
-                  f"{g['stance_min']:g} N. The bridge answers, and is trained, only where every "
+                  f"{g['stance_min']:g} N (`auto`: a tenth of the training part's median "
+                  "stage-1 value). The bridge answers, and is trained, only where every "
                   "stage-1 value in its window is at least that; elsewhere (flight, and the "
                   "window after a touch-down) the two-stage estimate is stage 1's. The head's "
                   f"lowest stage-1 value is {g['data_min']:.1f} N, so the gate changes nothing "

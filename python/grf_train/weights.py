@@ -18,7 +18,7 @@ a dict with these keys (any stage may be absent or ``None``)::
       "bridge_features": BRIDGE_FEATURES-like dict,
       "stage1_prior": {"kind": "static_map", ...} or None,   # grf_train.prior
       "stage1_output_min": 0.0 or None,     # floor of the stage-1 estimate, N
-      "bridge_stance_min": 5.0 or None,     # the bridge's stance gate, N
+      "bridge_stance_min": 4.6 or None,     # the bridge's stance gate, N
       "info": {...},                        # provenance, JSON-serialisable
       ...                                   # anything else (epoch, optimiser state) is ignored
     }

@@ -154,8 +154,7 @@ def test_stance_gate_trains_on_stance_windows_and_both_engines_pass_stage1_throu
     span = (count - 1) * interval
     w, t, _ = windows(x, y, [(0, len(x))], count, interval)
     r = BridgeRecipe(count=count, interval_ms=interval, hidden=(8, 8), epochs=3, ensemble=1,
-                     batch=128)
-    assert r.stance_min == 5.0  # the default gate
+                     batch=128, stance_min=5.0)
     model, _, _ = train_bridge(w, t, w[:0], t[:0], r)
     closed = w.min(axis=1) < r.stance_min
     assert closed.sum() == 100 + span  # the flight and the windows reaching back into it
@@ -182,3 +181,16 @@ def test_stance_gate_trains_on_stance_windows_and_both_engines_pass_stage1_throu
     np.testing.assert_allclose(rust[span:], pred, atol=1e-4)
     ckpt = weights.save_checkpoint(tmp_path / "b.pt", bridge=back["bridge"], bridge_features=spec)
     assert weights.load_checkpoint(ckpt)["bridge"].stance_min == 5.0
+
+
+def test_the_automatic_stance_gate_scales_with_the_stage1_level() -> None:
+    from grf_train.bridge import STANCE_AUTO_FRACTION, stance_gate
+
+    assert BridgeRecipe().stance_min == "auto"
+    assert stance_gate("auto", np.array([40.0, 46.0, 60.0])) == pytest.approx(
+        STANCE_AUTO_FRACTION * 46.0)
+    assert stance_gate("auto", np.array([4.0, 4.6, 6.0])) == pytest.approx(0.46)  # a light robot
+    assert stance_gate("auto", np.array([-1.0, 0.0, 0.5])) is None  # no stance level: no gate
+    assert stance_gate(5.0, np.zeros(3)) == 5.0 and stance_gate(None, np.ones(3)) is None
+    with pytest.raises(ValueError, match="'auto' or None"):
+        stance_gate("often", np.ones(3))

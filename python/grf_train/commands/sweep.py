@@ -150,6 +150,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         BridgeRecipe,
         contiguous_cuts,
         evaluate_windows,
+        stance_gate,
         train_bridge,
         windows,
     )
@@ -163,6 +164,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
     wte, tte, _ = windows(x, y, [(c2, len(x))], count, interval)
     recipe = BridgeRecipe(count=count, interval_ms=interval, epochs=spec["epochs"],
                           ensemble=spec.get("ensemble", 1))
+    recipe.stance_min = stance_gate(recipe.stance_min, x[:c2])
     model, _, secs = train_bridge(wtr, ttr, wtr[:0], ttr[:0], recipe)
     s, _ = evaluate_windows(model, wte, tte, recipe.stance_min)
     path = out / f"table5-{count}x{interval}ms.safetensors"

@@ -21,11 +21,13 @@ from tqdm import tqdm
 
 from grf_train import weights
 from grf_train.bridge import (
+    STANCE_AUTO_FRACTION,
     BridgeRecipe,
     contiguous_cuts,
     evaluate_windows,
     head_cut,
     random_split,
+    stance_gate,
     train_bridge,
     windows,
 )
@@ -70,14 +72,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validation", action="store_true",
                         help="hold out a contiguous validation part for early stopping")
     parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--stance-min", type=force_or_none, default=d.stance_min,
-                        help="stance gate, N (default %(default)s; 'none': no gate): the bridge "
-                        "answers, and is trained, only where every stage-1 value in its window "
-                        "is at least this; elsewhere (flight) the two-stage estimate is stage 1's")
+    parser.add_argument("--stance-min", type=gate_option, default=d.stance_min,
+                        help="stance gate, N, 'none' or 'auto' (default: "
+                        f"{STANCE_AUTO_FRACTION:g} x the training part's median stage-1 value): "
+                        "the bridge answers, and is trained, only where every stage-1 value in "
+                        "its window is at least this; elsewhere (flight) the two-stage estimate "
+                        "is stage 1's")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for the seeds")
     parser.add_argument("--no-random", action="store_true", help="skip the random-split report")
     parser.add_argument("--quick", action="store_true", help="few epochs, 2 seeds (tests, demo)")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def gate_option(text: str) -> float | str | None:
+    """``--stance-min``: ``auto``, ``none`` or a finite force in N."""
+    return "auto" if text.strip().lower() == "auto" else force_or_none(text)
 
 
 def parse_hidden(text: str) -> tuple[int, ...]:
@@ -151,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
     h0 = head_cut(x, recipe.drop_head, c1)
     if not recipe.validation:
         c1 = c2  # no validation part: train on everything before the test part
+    gate_setting = recipe.stance_min
+    recipe.stance_min = stance_gate(gate_setting, x[h0:c1])  # N or None, for all three fits
     seg = {
         "train": split_by_runs([(h0, c1)], runs),
         "val": split_by_runs([(c1, c2)], runs),
@@ -166,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
                disable=args.json and not sys.stderr.isatty())
     metrics: dict = {"data": str(args.data), "rows": n, "stage1_engine": engine,
                      "recipe": recipe.to_dict(), "paper_mse": PAPER_MSE,
-                     "cuts": {"train_start": h0, "val_start": c1, "test_start": c2}}
+                     "cuts": {"train_start": h0, "val_start": c1, "test_start": c2},
+                     "stance_gate": {"setting": gate_setting, "n": recipe.stance_min}}
     # 1. contiguous split: train | (validation for early stopping) | test
     wtr, ttr, _ = w["train"]
     wva, tva, _ = w["val"]
