@@ -385,14 +385,23 @@ fn output_min_floors_stage1_and_keeps_bad_estimates_invalid() {
     };
     let est = e.update(&bad);
     assert!(!est.valid && est.stage1.is_nan());
-    // A value that is not a finite number is refused with its key named.
-    for text in ["zero", "inf", "NaN"] {
-        let mut m = plain.clone();
-        m.insert("stage1.output_min".into(), text.into());
-        let (e, s) = err(&file(&ts, m));
+    assert_force_key_refused(&ts, &plain, "stage1.output_min", &["zero", "inf", "NaN"]);
+}
+
+/// A force-valued key whose text is not a finite number is refused with the key named.
+fn assert_force_key_refused(
+    ts: &[T],
+    base: &std::collections::HashMap<String, String>,
+    key: &str,
+    texts: &[&str],
+) {
+    for text in texts {
+        let mut m = base.clone();
+        m.insert(key.into(), (*text).into());
+        let (e, s) = err(&file(ts, m));
         assert!(
-            matches!(e, LoadError::Metadata { .. }) && s.contains("stage1.output_min"),
-            "{text}: {s}"
+            matches!(e, LoadError::Metadata { .. }) && s.contains(key),
+            "{key} = {text}: {s}"
         );
     }
 }
@@ -443,14 +452,10 @@ fn stance_min_gates_the_bridge_to_windows_in_stance() {
         tau: [-0.675, 3.394],
     });
     assert!(est.valid && est.bridged == est.stage1, "{est:?}");
-    // A value that is not a finite number is refused with its key named.
-    for text in ["five", "-inf"] {
-        let mut m = two_stage_meta();
-        m.insert("bridge.stance_min".into(), text.into());
-        let (e, s) = err(&file(&paper_tensors(), m));
-        assert!(
-            matches!(e, LoadError::Metadata { .. }) && s.contains("bridge.stance_min"),
-            "{text}: {s}"
-        );
-    }
+    assert_force_key_refused(
+        &paper_tensors(),
+        &two_stage_meta(),
+        "bridge.stance_min",
+        &["five", "-inf"],
+    );
 }

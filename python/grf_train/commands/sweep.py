@@ -220,7 +220,7 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         cells = _select(cells, args)
         return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, "init": args.init,
                  **b} for a, lay, n in cells]
-    used = [f for f in ("activations", "layers", "nodes") if getattr(args, f, None)]
+    used = [f for f in ("activations", "layers", "nodes") if getattr(args, f)]
     if used:
         raise ValueError(f"sweep table5: --{used[0]} selects Table 4 cells only")
     cells = TABLE5_GRID
@@ -233,8 +233,7 @@ def _select(cells: list[tuple[str, int, int]],
             args: argparse.Namespace) -> list[tuple[str, int, int]]:
     """The Table 4 cells that ``--activations``, ``--layers`` and ``--nodes`` keep; a value
     that is not in the table, or a selection that keeps nothing, is refused."""
-    picks = (getattr(args, "activations", None), getattr(args, "layers", None),
-             getattr(args, "nodes", None))
+    picks = (args.activations, args.layers, args.nodes)
     for k, (flag, pick) in enumerate(zip(("--activations", "--layers", "--nodes"), picks, strict=True)):
         allowed = sorted({c[k] for c in TABLE4_GRID})
         bad = [v for v in (pick or []) if v not in allowed]
