@@ -33,6 +33,18 @@ measures the same on the test part), so differences below about 0.1 N^2 are not 
 Weighting the training rows by recency (half-life of half the training span, against the
 drift that :func:`rest_drift` measures) lowered the validation MSE on three seed sets (mean
 0.95 -> 0.80 N^2) but not the test MSE (1.10 / 1.09 -> 1.07 / 1.16 on two), and is not used.
+Measured the same way later (two 4-member seed groups each, validation then test MSE; default
+0.80 / 1.06 and 1.10 / 1.15 N^2), none lowering both: 60 epochs (0.75 / 0.95, 1.19 / 1.19),
+averaging the predictions of the last 15 epochs (0.86 / 1.06, 1.09 / 1.13), a constant rate
+with weight averaging (1.05 / 1.07, 1.17 / 1.17), bagging 2 s blocks (1.28 / 1.22, 1.14 / 1.20),
+all rows from the start (1.03 / 1.10, 1.28 / 1.29), first differences as inputs (1.02 / 1.01,
+1.07 / 1.10), offsets and differences (1.05 / 1.06, 1.11 / 1.16), 3 layers of 16 (0.73 / 0.76,
+1.16 / 1.19), 6 of 12 (0.79 / 0.78, 1.14 / 1.23), weight decay 0.1 (1.03 / 1.04, 1.17 / 1.26),
+batch 128 (0.89 / 0.99, 1.21 / 1.12). On the test part the model over-estimates at high force
+and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
+-0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit
+per motion gives 0.336, 0.319, 0.324, 0.300, 0.296 for the 4 s motions at 0.47 Hz starting at
+0, 17, 31, 61 and 75 s (the longer, wider 0.48 Hz motions at 42 and 86 s: 0.336, 0.342).
 """
 
 from __future__ import annotations

@@ -136,7 +136,7 @@ def read_csv(path: str | Path, expected_columns: int | None = None,
         bad = ~np.isfinite(values)
         if bad.any():
             i, j = (int(v) for v in np.argwhere(bad)[0])
-            raise DataError(path, f"non-finite value {values[i, j]!r}", row=i + 1,
+            raise DataError(path, f"non-finite value {float(values[i, j])}", row=i + 1,
                             column=col_name(j))
     return Table(str(path), names, values)
 
@@ -162,7 +162,7 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
                                 column=repr(name))
             bad = ~np.isfinite(v) if name in LOG_COLUMNS else np.isinf(v)
             if bad.any():
-                raise DataError(path, f"non-finite value {v[bad][0]!r}",
+                raise DataError(path, f"non-finite value {float(v[bad][0])}",
                                 row=int(np.flatnonzero(bad)[0]) + 1, column=repr(name))
         return cols
     table = read_csv(path, allow_nan=True)
@@ -182,7 +182,7 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
         bad = ~np.isfinite(v) if name in LOG_COLUMNS else np.isinf(v)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataError(path, f"non-finite value {v[i]!r}", row=i + 1, column=repr(name))
+            raise DataError(path, f"non-finite value {float(v[i])}", row=i + 1, column=repr(name))
     return {name: table.values[:, j].copy() for j, name in enumerate(table.names)}
 
 

@@ -4,7 +4,8 @@ Runs the full pipeline on the authors' robot (or reuses outputs already in the w
 then writes ``docs/results.md`` with the figures copied to ``docs/results/``:
 
 1. simulate the training log (sine grid, 400,000 samples, seed 3) and the cubic evaluation moves;
-2. train stage 1 until the held-out RMSE target (0.01 N) or the time budget, and score it on
+2. train stage 1 (the results recipe: 120 epochs within a time budget; the time at which its
+   held-out collector rows and the cubic moves first met 0.01 N is watched), and score it on
    held-out runs, the cubic moves and the authors' RaiSim validation sets;
 3. train the Sim2Real bridge with the default recipe (contiguous and random splits);
 4. the Table 4 and Table 5 sweeps.
@@ -32,6 +33,7 @@ from typing import TYPE_CHECKING
 
 from grf_train import cli
 from grf_train.atomic import write_text as write_text_atomic
+from grf_train.commands.train_stage1 import HELDOUT_WATCH
 
 if TYPE_CHECKING:
     import numpy as np
@@ -481,6 +483,21 @@ def rest_start_note(s1: dict, evals: dict, quick: tuple[dict, dict] | None) -> s
             "before -> after: " + "; ".join(now) + ".")
 
 
+def _at_epoch(epoch: int | None, seconds: float | None) -> str:
+    return "not reached" if epoch is None else f"epoch {epoch}, {seconds:.0f} s"
+
+
+def watch_sentence(s1: dict, name: str, label: str) -> str:
+    """Markdown sentence: when a stage-1 run's watched set ``name`` (``metrics["watch"]``) first
+    went below the target, and from which epoch it stayed there."""
+    w = s1["watch"]["logs"][name]
+    return (f"Time to reach RMSE < {s1['watch']['target_rmse']:g} N on {label} (scored after "
+            f"every epoch, {w['rows']} rows): first below at "
+            f"{_at_epoch(w['first_epoch_below'], w['seconds_to_target'])} of training, below for "
+            f"good from {_at_epoch(w['stays_below_from_epoch'], w['seconds_to_stay_below'])}; "
+            f"{w['last_rmse']:.4g} N at the end.")
+
+
 def quick_section(quick: tuple[dict, dict]) -> list[str]:
     """Markdown: the ``--quick`` profile (the acceptance form) on the same data."""
     q, evals = quick
@@ -499,6 +516,8 @@ def quick_section(quick: tuple[dict, dict]) -> list[str]:
             if st and (key is None or st["n"] != e["n"]):
                 out.append(f"| {name} | {part} | {st['rmse']:.4g} | {st['max_error']:.4g} | "
                            f"{st['n']} |")
+    if (q.get("watch") or {}).get("logs", {}).get(HELDOUT_WATCH):
+        out += ["", watch_sentence(q, HELDOUT_WATCH, "its held-out runs' collector rows")]
     if q.get("val_flight_landing") is None:
         out += ["", "None of its held-out runs leaves the ground, so their rows are all settled "
                 "stance; held-out runs with flight and landings score as in the main table's "
@@ -653,12 +672,18 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
             st = e.get(key)
             if st and st["n"] != e["n"]:
                 lines.append(row(name, part, st))
-    reached = f"{t_target:.0f} s" if t_target else "not reached within the budget"
-    lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {reached}."]
-    wc = (s1.get("watch") or {}).get("logs", {}).get("cubic")
+    if t_target:
+        lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {t_target:.0f} s."]
+    else:
+        lines += ["", "Held-out runs, all rows: not below 0.01 N "
+                  f"({s1['val']['rmse']:.4g} N at the end, from the flight and landing rows)."]
+
+    watched = (s1.get("watch") or {}).get("logs", {})
+    if watched.get(HELDOUT_WATCH):
+        lines += [watch_sentence(s1, HELDOUT_WATCH, "the held-out runs' collector rows")]
+    wc = watched.get("cubic")
     if wc:
-        def at(epoch: int | None, seconds: float | None) -> str:
-            return "not reached" if epoch is None else f"epoch {epoch}, {seconds:.0f} s"
+        at = _at_epoch
         lines += [f"Time to reach RMSE < {s1['watch']['target_rmse']:g} N on the cubic moves "
                   f"(`--watch`: scored after every epoch, {wc['rows']} rows): first below at "
                   f"{at(wc['first_epoch_below'], wc['seconds_to_target'])} of training (the "

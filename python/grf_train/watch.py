@@ -6,6 +6,11 @@ scored on every row of each watched log that has a full feature history, and the
 whose RMSE is below ``--watch-target`` is reported with its training time, as is the epoch from
 which it stays below. Times are the training history's (wall time from the first epoch's start),
 which includes the watch's own scoring (a few milliseconds per epoch for a 12,000-row log).
+
+``train-stage1`` also watches its own held-out runs' *collector rows* (the rows the authors'
+RaiSim data collector keeps, ``evaluate.collector_rows``) whenever the held-out runs have any,
+so every run reports when the network first met the target on the kind of rows the paper's
+validation figure is measured on (:meth:`Watch.add`).
 """
 
 from __future__ import annotations
@@ -42,6 +47,16 @@ class Watch:
                 raise ValueError(f"--watch {p}: two watched logs are named {name!r}")
             self.logs[name] = (torch.tensor(x, dtype=torch.float32), base(x), y)
         self.epochs: list[dict] = []
+
+    def add(self, name: str, x: np.ndarray, base: np.ndarray, y: np.ndarray) -> None:
+        """Watch rows already in memory: features ``x`` [n, 14], the prior's share ``base`` and
+        the measured GRF ``y`` [n] (N)."""
+        if name in self.logs:
+            raise ValueError(f"two watched sets are named {name!r}")
+        if not len(x) == len(base) == len(y):
+            raise ValueError(f"watched set {name!r}: {len(x)} feature rows, {len(base)} prior "
+                             f"values and {len(y)} targets")
+        self.logs[name] = (torch.tensor(x, dtype=torch.float32), base, y)
 
     def __call__(self, epoch: int, model: MLP) -> None:
         """Score ``model`` on every watched log (``fit``'s ``on_epoch`` hook)."""

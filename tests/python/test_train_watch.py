@@ -71,3 +71,20 @@ def test_a_bad_watched_log_is_refused_before_training(logs: tuple[Path, Path],
     assert not (out / "stage1.safetensors").exists()
     assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick",
                  "--watch", str(sim), "--watch-target", "0"]) != 0
+
+
+def test_the_held_out_collector_rows_are_always_watched(logs: tuple[Path, Path],
+                                                        tmp_path: Path) -> None:
+    from grf_train.commands.train_stage1 import HELDOUT_WATCH
+
+    sim, _ = logs
+    out = tmp_path / "h"
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--epochs",
+                 "3", "--json"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    h = m["watch"]["logs"][HELDOUT_WATCH]
+    assert h["rows"] == m["val_collector_rows"]["n"] > 0
+    # The kept network is the best-validation epoch's: its watched score is the final one.
+    best = m["history"]["best_epoch"]
+    rec = next(r for r in m["watch"]["epochs"] if r["epoch"] == best)
+    assert rec[HELDOUT_WATCH] == pytest.approx(m["val_collector_rows"]["rmse"], rel=1e-4)

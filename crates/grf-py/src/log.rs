@@ -18,7 +18,7 @@ pub fn log_err(e: LogError) -> PyErr {
             PyFileNotFoundError::new_err(e.to_string())
         }
         LogError::Io { .. } => PyOSError::new_err(e.to_string()),
-        LogError::Exists { .. } => PyFileExistsError::new_err(e.to_string()),
+        LogError::Exists { .. } => PyFileExistsError::new_err(format!("{e}: pass overwrite=True")),
         other => PyValueError::new_err(other.to_string()),
     }
 }

@@ -88,7 +88,7 @@ pub enum LogError {
         reason: String,
     },
     /// The destination exists and overwriting was not asked for.
-    #[error("{path} already exists; pass overwrite to replace it")]
+    #[error("{path} already exists and was left as it is (replacing it must be asked for)")]
     Exists {
         /// The file.
         path: String,

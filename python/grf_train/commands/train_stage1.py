@@ -50,6 +50,8 @@ QUICK_BATCH = 512
 QUICK_LR = 3e-3
 QUICK_VAL_ROWS = 20_000
 QUICK_OTHERS_WEIGHT = 1e-4
+#: Name under which every run watches its held-out runs' collector rows (``grf_train.watch``).
+HELDOUT_WATCH = "held-out collector rows"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,7 +105,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--watch", nargs="+", default=[], metavar="LOG",
                         help="measured logs to score the network on after every epoch (e.g. "
                         "the cubic evaluation motions): metrics.json reports each one's RMSE "
-                        "per epoch and the training time to reach --watch-target")
+                        "per epoch and the training time to reach --watch-target (the held-out "
+                        "runs' collector rows are always watched)")
     parser.add_argument("--watch-target", type=float, default=0.01,
                         help="RMSE target on the watched logs, N (default %(default)s)")
     parser.add_argument("--quick", action="store_true",
@@ -340,10 +343,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     torch.set_num_threads(max(1, args.threads))
     prior = make_prior(args)
-    watch = None
-    if args.watch:
-        base = prior.numpy if prior is not None else (lambda v: np.zeros(len(v)))
-        watch = Watch(args.watch, base, args.output_min, args.watch_target)
+    base_of = prior.numpy if prior is not None else (lambda v: np.zeros(len(v)))
+    watch = Watch(args.watch, base_of, args.output_min, args.watch_target)
     x, y, runs, sources, masks = gather(args)
     settled, flight = masks["settled"], masks["flight"]
     i_tr, i_va, how = split(runs, args.val_fraction, args.seed)
@@ -370,6 +371,9 @@ def run(args: argparse.Namespace) -> int:
     xt = torch.tensor(x, dtype=torch.float32)
     # With a prior the network learns the residual y - prior(x); predictions add it back.
     base = prior.numpy(x) if prior is not None else np.zeros(len(y))
+    i_col = i_va_all[masks["collector"][i_va_all]]
+    if len(i_col):
+        watch.add(HELDOUT_WATCH, x[i_col], base[i_col], y[i_col])
     yt = torch.tensor(y - base, dtype=torch.float32)
     torch.manual_seed(args.seed)
     model = MLP(14, [args.nodes] * (args.layers - 1), args.activation)
@@ -417,7 +421,7 @@ def run(args: argparse.Namespace) -> int:
                     "train_seconds": hist.seconds,
                     "seconds": time.perf_counter() - t_start,
                     "epochs_done": len(hist.epochs)})
-    if watch is not None:
+    if watch.logs:
         metrics["watch"] = watch.summary(hist.epochs)
     path = _write_outputs(out, model, metrics, prior, args.output_min)
     n_plot = min(len(i_va), 10_000)
