@@ -33,6 +33,14 @@ from typing import TYPE_CHECKING
 
 from grf_train import cli
 from grf_train.atomic import write_text as write_text_atomic
+from grf_train.chatter import (
+    armature_note,
+    knee_nyquist_ratio,
+    pd_chatter_note,
+    rows_to_flight,
+    with_armature,
+    zigzag_shares,
+)
 from grf_train.commands.train_stage1 import HELDOUT_WATCH
 
 if TYPE_CHECKING:
@@ -136,10 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     sim, cubic, rand = work / "sim.csv", work / "cubic.csv", work / "random.csv"
     test = work / "sine-test.csv"
     build = simulator_build()
-    for path, traj, n, seed in ((sim, "sine-grid", args.samples, 3), (cubic, "cubic", 12_000, 4),
-                                (rand, "random", 40_000, 5), (test, "sine-grid", 40_000, 6)):
-        sim_argv = ["simulate", "--robot", args.robot, "--trajectory", traj, "--samples", str(n),
-                    "--seed", str(seed), "--out", str(path)]
+    for path, traj, n, seed in ((sim, "sine-grid", args.samples, SIM_SEED),
+                                (cubic, "cubic", 12_000, 4), (rand, "random", 40_000, 5),
+                                (test, "sine-grid", TEST_ROWS, TEST_SEED)):
+        sim_argv = simulate_argv(args.robot, traj, n, seed, path)
         reuse_or_run(path, {"argv": sim_argv, "grf_rs": build}, sim_argv, args.force,
                      replace=True)
     s1, evals = stage1_step(work / "stage1", sim, test, cubic, rand, args, plots=True,
@@ -147,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     if test.exists():
         s1["error_budget"] = error_budget(work / "stage1" / "stage1.safetensors", test, args.robot)
         s1["pd_chatter"] = pd_chatter_note(test, args.robot, evals.get("sine-grid-test"))
+        s1["armature"] = armature_step(work / "armature", args, build, s1, evals, sim, test)
     # Ablation: the same recipe without the static-map prior (the paper's plain network).
     plain, plain_evals = stage1_step(work / "stage1-plain", sim, test, cubic, rand, args,
                                      plots=False, extra=["--prior", "none"])
@@ -226,6 +235,63 @@ def stage1_step(s1dir: Path, sim: Path, test: Path, cubic: Path, rand: Path,
             evals[name] = _run(["evaluate", "--model", str(model), "--data", str(data), "--robot", args.robot,
                                 "--stage1-only", "--json", *plot])
     return s1, evals
+
+
+#: Seeds and size of the simulated logs: the training sine grid, the independent sine runs.
+SIM_SEED, TEST_SEED, TEST_ROWS = 3, 6, 40_000
+
+
+def simulate_argv(robot: str, trajectory: str, samples: int, seed: int, out: Path) -> list[str]:
+    """The ``grf-train simulate`` command of one simulated log."""
+    return ["simulate", "--robot", robot, "--trajectory", trajectory, "--samples", str(samples),
+            "--seed", str(seed), "--out", str(out)]
+
+
+def armature_step(d: Path, args: argparse.Namespace, build: str, s1: dict, evals: dict,
+                  sim: Path, test: Path) -> str:
+    """The armature counterfactual (``grf_train.chatter``): ``args.robot`` with the `default`
+    robot's rotor inertias, its sine grid and independent sine runs simulated with the same
+    seeds, the same stage-1 recipe trained on them; returns the markdown comparing it with the
+    main run (``s1``, ``evals``), or "" when the robot already has an armature."""
+    import numpy as np
+
+    from grf_train.data import read_log
+
+    text = with_armature(args.robot)
+    if text is None:
+        return ""
+    d.mkdir(parents=True, exist_ok=True)
+    robot = d / "robot.toml"
+    if not robot.exists() or robot.read_text() != text:
+        write_text_atomic(robot, text)
+    a_sim, a_test = d / "sim.csv", d / "sine-test.csv"
+    for path, n, seed in ((a_sim, args.samples, SIM_SEED), (a_test, TEST_ROWS, TEST_SEED)):
+        argv = simulate_argv(str(robot), "sine-grid", n, seed, path)
+        reuse_or_run(path, {"argv": argv, "grf_rs": build, "robot": digest(robot)}, argv,
+                     args.force, replace=True)
+    s1dir = d / "stage1"
+    argv = stage1_argv(a_sim, s1dir, args.stage1_seconds, str(robot))
+    reuse_or_run(s1dir / "metrics.json", {"argv": argv, "data": digest(a_sim), "grf_rs": build,
+                                          "robot": digest(robot)},
+                 argv, args.force, stamp=s1dir / "recipe.json")
+    model = s1dir / "stage1.safetensors"
+    a_eval = _run(["evaluate", "--model", str(model), "--data", str(a_test), "--robot",
+                   str(robot), "--stage1-only", "--json"])
+
+    def side(spec: str, metrics: dict, ev: dict, log: Path, test_log: Path) -> dict:
+        return {"ratio": knee_nyquist_ratio(spec)[0], "zigzag": zigzag_shares(read_log(test_log)),
+                "grf_max": float(np.max(read_log(log)["grf"])), "s1": metrics, "test": ev}
+
+    from grf_train.closeloop.robot import load_params
+
+    arm = side(str(robot), json.loads((s1dir / "metrics.json").read_text()), a_eval, a_sim,
+               a_test)
+    arm.update({"robot": robot.relative_to(ROOT) if robot.is_relative_to(ROOT) else robot,
+                "armature": load_params(str(robot)).knee_armature,
+                "inertia": knee_nyquist_ratio(str(robot))[1],
+                "budget": error_budget(model, a_test, str(robot))})
+    base = side(args.robot, s1, evals.get("sine-grid-test", {}), sim, test)
+    return armature_note(base, arm)
 
 
 #: Loss weight of the rows outside settled stance in the results recipe.
@@ -345,84 +411,6 @@ def error_budget(model: Path, log: Path, robot_spec: str) -> str:
             f"{np.median(np.abs(err[stance])):.2g} N. The rigid-body figures are leg-model's "
             f"stance dynamics fed each row's logged state and central-difference joint "
             f"accelerations.\n")
-
-
-def rows_to_flight(contact: np.ndarray) -> np.ndarray:
-    """Per row: rows to the next flight row (``contact`` < 0.5; 0 in flight, ``len + 1`` when
-    no flight follows)."""
-    import numpy as np
-
-    n = len(contact)
-    flight = np.flatnonzero(np.asarray(contact) < 0.5)
-    nxt = np.searchsorted(flight, np.arange(n))
-    out = np.full(n, n + 1)
-    has = nxt < len(flight)
-    out[has] = flight[nxt[has]] - np.arange(n)[has]
-    return out
-
-
-def knee_nyquist_ratio(robot_spec: str) -> tuple[float, float]:
-    """``(Kd dt / I, I)`` for the knee in flight, where it drives only the calf: ``I`` is the
-    calf's inertia about the knee plus the knee's armature, kg m^2. An explicit derivative gain
-    held over the control period is unstable at the Nyquist frequency (the torque's sign
-    flipping every tick) when the ratio exceeds 2."""
-    from grf_train.closeloop.robot import load_params
-
-    p = load_params(robot_spec)
-    inertia = p.calf.inertia + p.calf.mass * p.calf.com ** 2 + p.knee_armature
-    return p.kd * p.control_period / inertia, inertia
-
-
-def pd_chatter_note(log: Path, robot_spec: str, test: dict | None) -> str:
-    """Markdown paragraph: the explicit PD's Nyquist instability in flight, measured on a
-    simulated log, and the scores on the rows the authors' data collector keeps."""
-    import numpy as np
-
-    from grf_train.commands.evaluate import COLLECTOR_MAX_GRF, COLLECTOR_MAX_TORQUE_STEP
-    from grf_train.data import read_log
-
-    cols = read_log(log)
-    if "contact" not in cols:
-        return ""
-    ratio, inertia = knee_nyquist_ratio(robot_spec)
-    n = len(cols["grf"])
-    tau2, contact = cols["tau2"], cols["contact"] > 0.5
-    step = np.diff(tau2)
-    zigzag = np.zeros(n, bool)  # the torque step changes sign at this tick
-    zigzag[1:-1] = step[:-1] * step[1:] < 0
-    if "run" in cols:
-        zigzag[1:-1] &= cols["run"][2:] == cols["run"][:-2]
-    last30 = contact & (rows_to_flight(cols["contact"]) <= 30)
-    other = contact & ~last30
-    share = {k: 100 * float(zigzag[m].mean()) if m.any() else float("nan")
-             for k, m in (("flight", ~contact), ("last30", last30), ("other", other))}
-    peak = float(np.abs(tau2[~contact]).max()) if (~contact).any() else 0.0
-    text = (f"Why flight, landings and the last milliseconds before a lift-off score as they do: "
-            f"the 1 kHz PD is explicit (the torque computed from the state at a tick and held "
-            f"for the period, as in the authors' controller), and an explicit derivative gain "
-            f"is unstable at the Nyquist frequency (500 Hz: the torque zig-zags, its step "
-            f"changing sign every tick) once `Kd dt` exceeds twice the inertia it drives. In "
-            f"flight the knee drives only the calf, {inertia:.3g} kg m^2 about the knee with no "
-            f"armature in the authors' URDF: `Kd dt / I` = {ratio:.2f}. On `{log.name}` the "
-            f"knee torque zig-zags at {share['flight']:.0f} % of the flight ticks (reaching "
-            f"{peak:.0f} N m), at {share['last30']:.0f} % of the contact ticks in the last 30 ms "
-            f"before a lift-off, where the contact unloads, and at {share['other']:.0f} % of the "
-            f"other contact ticks, where the ground ties the knee to the guided mass. With the "
-            f"armature of our `default` robot (rotor inertia reflected through its gears) the "
-            f"ratio is {knee_nyquist_ratio('default')[0]:.2f}. The authors' RaiSim collector "
-            f"(`collectData` in their Estimation-GRF code) ends a run at its first zero-GRF row, "
-            f"at a GRF above {COLLECTOR_MAX_GRF:g} N (their \"RaiSim error 1\") or at a "
-            f"knee-torque step above {COLLECTOR_MAX_TORQUE_STEP:g} N m (\"RaiSim error 2\"), "
-            f"so their training and validation rows hold no flight, landing or grown zig-zag. ")
-    c = (test or {}).get("collector_rows")
-    if c:
-        cuts = c["runs_cut"]
-        text += (f"Our independent sine runs scored on the rows that collector keeps "
-                 f"(*collector rows* in the table; {cuts['whole']} runs whole, "
-                 f"{cuts['flight']} cut at a flight, {cuts['torque_step']} at a torque step, "
-                 f"{cuts['grf']} at the GRF bound): {c['rmse']:.3g} N RMSE over {c['n']} rows, "
-                 f"max {c['max_error']:.3g} N.")
-    return text + "\n"
 
 
 def rigid_residual(robot: object, state: tuple, grf: np.ndarray) -> np.ndarray:
@@ -697,6 +685,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
     lines += [rest_start_note(s1, evals, quick), ""]
     if plain is not None:
         lines += ablation(s1, evals, *plain)
+    if s1.get("armature"):
+        lines += [s1["armature"]]
     if quick is not None:
         lines += quick_section(quick)
     for name, e in evals.items():

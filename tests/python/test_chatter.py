@@ -1,0 +1,42 @@
+"""The PD zig-zag measures and the armature counterfactual's robot file (grf_train.chatter)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import grf_rs
+import numpy as np
+from grf_train.chatter import knee_nyquist_ratio, rows_to_flight, with_armature, zigzag_shares
+
+
+def test_the_counterfactual_robot_gets_the_default_armature_and_a_stable_knee(
+        tmp_path: Path) -> None:
+    text = with_armature("authors")
+    assert text is not None
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    robot = grf_rs.Robot.load(str(path))
+    assert robot.name == "authors+armature"
+    # Geometry and gains are the authors'; only the rotor inertia changed.
+    authors = grf_rs.Robot.load("authors")
+    assert (robot.l1, robot.l2, robot.kd, robot.total_mass) == (
+        authors.l1, authors.l2, authors.kd, authors.total_mass)
+    assert knee_nyquist_ratio("authors")[0] > 2 > knee_nyquist_ratio(str(path))[0]
+    # The reflected rotor inertia (0.00034 kg m^2 x 9^2) dwarfs the calf's 0.00099 kg m^2.
+    assert knee_nyquist_ratio(str(path))[1] > 20 * knee_nyquist_ratio("authors")[1]
+
+
+def test_a_robot_that_has_an_armature_has_no_counterfactual() -> None:
+    assert with_armature("default") is None
+
+
+def test_zigzag_shares_count_sign_flips_of_the_torque_step_where_they_happen() -> None:
+    n = 200
+    contact = np.ones(n)
+    contact[100:150] = 0.0  # flight
+    tau2 = np.linspace(0.0, 1.0, n)  # smooth in contact
+    tau2[100:150] = np.where(np.arange(50) % 2 == 0, 5.0, -5.0)  # zig-zag in flight
+    s = zigzag_shares({"tau2": tau2, "contact": contact, "run": np.zeros(n)})
+    assert s["flight"] > 95 and s["other"] < 5 and s["peak_flight_nm"] == 5.0
+    assert rows_to_flight(contact)[99] == 1 and rows_to_flight(contact)[120] == 0
+    assert rows_to_flight(contact)[160] == n + 1
