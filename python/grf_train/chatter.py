@@ -135,6 +135,15 @@ def with_armature(robot_spec: str, like: str = "default") -> str | None:
     return text
 
 
+def landing_share(s1: dict) -> float:
+    """Share (0-1) of a stage-1 run's held-out squared error in its flight/landing rows (0 when
+    its held-out runs have none)."""
+    fl, whole = s1.get("val_flight_landing"), s1["val"]
+    if not fl or whole["rmse"] == 0:
+        return 0.0
+    return fl["rmse"] ** 2 * fl["n"] / (whole["rmse"] ** 2 * whole["n"])
+
+
 def armature_note(base: dict, arm: dict) -> str:
     """Markdown: the robot against its armature counterfactual, same recipe and seeds.
 
@@ -177,10 +186,11 @@ def armature_note(base: dict, arm: dict) -> str:
            "| | without armature | with armature |", "|---|---|---|"]
     out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     stopped = arm["zigzag"]["flight"] < 10 <= base["zigzag"]["flight"]
-    whole = arm["s1"]["val"]["rmse"] > 100 * arm["s1"]["val_settled_stance"]["rmse"]
+    share = landing_share(arm["s1"])
     tail = ("The armature stops the zig-zag" if stopped else "The zig-zag stays")
-    tail += (" but not the landing impacts, which still dominate whole runs. " if whole
-             else ". ")
+    tail += (f" but not the landing impacts, which still dominate whole runs (the flight/landing "
+             f"rows hold {100 * share:.0f} % of the held-out runs' squared error). "
+             if share > 0.9 else ". ")
     budget = arm["budget"].strip()
     weight = arm["armature"] / (arm["inertia"] - arm["armature"])
     out += ["", tail + "With the armature, the rotor's inertial torque (armature times joint "

@@ -36,6 +36,7 @@ from grf_train.atomic import write_text as write_text_atomic
 from grf_train.chatter import (
     armature_note,
     knee_nyquist_ratio,
+    landing_share,
     pd_chatter_note,
     rows_to_flight,
     with_armature,
@@ -663,21 +664,18 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
     if t_target:
         lines += ["", f"Time to reach RMSE < 0.01 N on held-out runs: {t_target:.0f} s."]
     else:
+        share = landing_share(s1)
+        why = (f"; the flight/landing rows hold {100 * share:.0f} % of its squared error"
+               if share else "")
         lines += ["", "Held-out runs, all rows: not below 0.01 N "
-                  f"({s1['val']['rmse']:.4g} N at the end, from the flight and landing rows)."]
+                  f"({s1['val']['rmse']:.4g} N at the end{why})."]
 
     watched = (s1.get("watch") or {}).get("logs", {})
     if watched.get(HELDOUT_WATCH):
         lines += [watch_sentence(s1, HELDOUT_WATCH, "the held-out runs' collector rows")]
-    wc = watched.get("cubic")
-    if wc:
-        at = _at_epoch
-        lines += [f"Time to reach RMSE < {s1['watch']['target_rmse']:g} N on the cubic moves "
-                  f"(`--watch`: scored after every epoch, {wc['rows']} rows): first below at "
-                  f"{at(wc['first_epoch_below'], wc['seconds_to_target'])} of training (the "
-                  "static-map prior carries most of the GRF from the start), below for good "
-                  f"from {at(wc['stays_below_from_epoch'], wc['seconds_to_stay_below'])}; "
-                  f"{wc['last_rmse']:.4g} N at the end."]
+    if watched.get("cubic"):
+        lines += [watch_sentence(s1, "cubic", "the cubic moves, watched with `--watch`") + " The static-map "
+                  "prior carries most of the GRF from the start."]
     lines += [""]
     for note in (s1.get("error_budget"), s1.get("pd_chatter")):
         if note:

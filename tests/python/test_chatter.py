@@ -40,3 +40,14 @@ def test_zigzag_shares_count_sign_flips_of_the_torque_step_where_they_happen() -
     assert s["flight"] > 95 and s["other"] < 5 and s["peak_flight_nm"] == 5.0
     assert rows_to_flight(contact)[99] == 1 and rows_to_flight(contact)[120] == 0
     assert rows_to_flight(contact)[160] == n + 1
+
+
+def test_the_landing_share_is_the_flight_rows_part_of_the_squared_error() -> None:
+    from grf_train.chatter import landing_share
+
+    # 10 flight rows at RMSE 3 N and 90 stance rows at 0 N: all 100 rows at RMSE sqrt(0.9) N.
+    s1 = {"val": {"rmse": 0.9 ** 0.5, "n": 100}, "val_flight_landing": {"rmse": 3.0, "n": 10}}
+    assert abs(landing_share(s1) - 1.0) < 1e-12
+    s1["val"]["rmse"] = 3.0  # the stance rows add the other 90 % of the squared error
+    assert abs(landing_share(s1) - 0.1) < 1e-12
+    assert landing_share({"val": {"rmse": 0.1, "n": 5}, "val_flight_landing": None}) == 0.0
