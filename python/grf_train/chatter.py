@@ -107,8 +107,8 @@ def pd_chatter_note(log: Path, robot_spec: str, test: dict | None) -> str:
 
 
 def with_armature(robot_spec: str, like: str = "default") -> str | None:
-    """Robot-file text (TOML, as ``grf_rs.Robot.to_toml`` writes it) of ``robot_spec`` with the rotor
-    inertia of ``like``'s hip and knee, named ``<name>+armature``; None when ``robot_spec``
+    """Robot-file text (TOML, as ``grf_rs.Robot.to_toml`` writes it) of ``robot_spec`` with the
+    rotor inertia of ``like``'s hip and knee, named ``<name>+armature``; None when ``robot_spec``
     already has an armature on a joint (there is no counterfactual to make)."""
     import grf_rs  # type: ignore[import-not-found]
 
@@ -150,9 +150,9 @@ def armature_note(base: dict, arm: dict) -> str:
     Each of ``base`` and ``arm`` holds ``ratio`` (:func:`knee_nyquist_ratio`), ``zigzag``
     (:func:`zigzag_shares` of its independent sine runs), ``grf_max`` (N, its training log),
     ``s1`` (the stage-1 metrics) and ``test`` (``evaluate --json`` on its independent sine runs);
-    ``arm`` also ``robot`` (its file), ``armature`` (kg m^2 at each joint), ``inertia`` (the
-    knee's in flight, armature included, kg m^2) and ``budget`` (the error-budget paragraph of
-    its network)."""
+    each also ``inertia`` (the knee's in flight, armature included, kg m^2); ``arm`` also
+    ``robot`` (its file), ``armature`` (kg m^2 at each joint) and ``budget`` (the error-budget
+    paragraph of its network)."""
     def z(d: dict) -> str:
         s = d["zigzag"]
         return f"{s['flight']:.0f} / {s['last30']:.0f} / {s['other']:.0f} %"

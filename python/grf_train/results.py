@@ -13,7 +13,7 @@ then writes ``docs/results.md`` with the figures copied to ``docs/results/``:
 A step is skipped when its output exists and was made from the same inputs (a stamp next to
 it records them): a simulated log is redone when its command or the ``grf_rs`` build that
 simulated it changed, a stage-1 recipe, the bridge or a sweep when its command or the bytes of
-its data changed. The bridge's seed spread is reused while its file exists. Changes to the
+its data changed (the armature counterfactual's steps also when its robot file changed). The bridge's seed spread is reused while its file exists. Changes to the
 Python training code are not tracked: ``--force`` redoes everything.
 """
 
@@ -256,6 +256,7 @@ def armature_step(d: Path, args: argparse.Namespace, build: str, s1: dict, evals
     main run (``s1``, ``evals``), or "" when the robot already has an armature."""
     import numpy as np
 
+    from grf_train.closeloop.robot import load_params
     from grf_train.data import read_log
 
     text = with_armature(args.robot)
@@ -280,16 +281,14 @@ def armature_step(d: Path, args: argparse.Namespace, build: str, s1: dict, evals
                    str(robot), "--stage1-only", "--json"])
 
     def side(spec: str, metrics: dict, ev: dict, log: Path, test_log: Path) -> dict:
-        return {"ratio": knee_nyquist_ratio(spec)[0], "zigzag": zigzag_shares(read_log(test_log)),
+        ratio, inertia = knee_nyquist_ratio(spec)
+        return {"ratio": ratio, "inertia": inertia, "zigzag": zigzag_shares(read_log(test_log)),
                 "grf_max": float(np.max(read_log(log)["grf"])), "s1": metrics, "test": ev}
-
-    from grf_train.closeloop.robot import load_params
 
     arm = side(str(robot), json.loads((s1dir / "metrics.json").read_text()), a_eval, a_sim,
                a_test)
     arm.update({"robot": robot.relative_to(ROOT) if robot.is_relative_to(ROOT) else robot,
                 "armature": load_params(str(robot)).knee_armature,
-                "inertia": knee_nyquist_ratio(str(robot))[1],
                 "budget": error_budget(model, a_test, str(robot))})
     base = side(args.robot, s1, evals.get("sine-grid-test", {}), sim, test)
     return armature_note(base, arm)
@@ -674,8 +673,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
     if watched.get(HELDOUT_WATCH):
         lines += [watch_sentence(s1, HELDOUT_WATCH, "the held-out runs' collector rows")]
     if watched.get("cubic"):
-        lines += [watch_sentence(s1, "cubic", "the cubic moves, watched with `--watch`") + " The static-map "
-                  "prior carries most of the GRF from the start."]
+        lines += [watch_sentence(s1, "cubic", "the cubic moves, watched with `--watch`")
+                  + " The static-map prior carries most of the GRF from the start."]
     lines += [""]
     for note in (s1.get("error_budget"), s1.get("pd_chatter")):
         if note:
