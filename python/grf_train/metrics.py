@@ -35,3 +35,38 @@ def fmt(s: dict[str, float | int]) -> str:
     """One-line summary of :func:`scores`."""
     return (f"RMSE {s['rmse']:.4g} N, MSE {s['mse']:.4g} N^2, R^2 {s['r2']:.4f}, "
             f"max {s['max_error']:.4g} N, n {s['n']}")
+
+
+def by_run(estimate: np.ndarray, measured: np.ndarray, runs: np.ndarray,
+           flags: dict[str, np.ndarray] | None = None) -> list[dict]:
+    """Where a set's squared error lives, run by run, worst first.
+
+    ``runs`` holds a run id per row. Each entry: ``run``, ``rows``, ``rmse`` (N), ``share`` (of
+    the whole set's squared error, 0..1) and, for each row mask in ``flags`` (e.g. ``stop``:
+    rows at a joint stop), ``{name}_rows`` and ``{name}_share`` (of the run's squared error).
+    Non-finite pairs are left out, as in :func:`scores`.
+    """
+    e = np.asarray(estimate, dtype=np.float64)
+    m = np.asarray(measured, dtype=np.float64)
+    r = np.asarray(runs)
+    if not e.shape == m.shape == r.shape:
+        raise ValueError(f"estimate {e.shape}, measured {m.shape} and runs {r.shape} differ")
+    flags = flags or {}
+    ok = np.isfinite(e) & np.isfinite(m)
+    err2 = np.where(ok, (e - m) ** 2, 0.0)
+    total = float(err2.sum())
+    out = []
+    for run in np.unique(r):
+        sel = (r == run) & ok
+        n = int(sel.sum())
+        if n == 0:
+            continue
+        s = float(err2[sel].sum())
+        entry: dict = {"run": run.item(), "rows": n, "rmse": math.sqrt(s / n),
+                       "share": s / total if total > 0 else 0.0}
+        for name, mask in flags.items():
+            f = sel & np.asarray(mask, dtype=bool)
+            entry[f"{name}_rows"] = int(f.sum())
+            entry[f"{name}_share"] = float(err2[f].sum()) / s if s > 0 else 0.0
+        out.append(entry)
+    return sorted(out, key=lambda d: -d["share"])

@@ -25,6 +25,7 @@ import csv
 import hashlib
 import io
 import json
+import math
 import shutil
 import sys
 import time
@@ -475,6 +476,28 @@ def _at_epoch(epoch: int | None, seconds: float | None) -> str:
     return "not reached" if epoch is None else f"epoch {epoch}, {seconds:.0f} s"
 
 
+def worst_run_sentence(s1: dict) -> str:
+    """Markdown (with a leading space): how much of the held-out squared error one run holds,
+    what share of that run's is at joint stops and in flight, and the other runs' whole-run
+    RMSE; empty without per-run scores (``val_runs``) or with a single held-out run."""
+    runs = s1.get("val_runs") or []
+    if len(runs) < 2:
+        return ""
+    w, rest = runs[0], runs[1:]
+    n = sum(r["rows"] for r in rest)
+    rmse = math.sqrt(sum(r["rmse"] ** 2 * r["rows"] for r in rest) / n)
+    below = sum(r["rmse"] < 0.01 for r in rest)
+    pct = 100 * w["share"]
+    held = f"{pct:.2f} % of it" if pct < 99.995 else f"all but {100 - pct:.1g} % of it"
+    return (f" One of the {len(runs)} runs holds {held}: run "
+            f"{w['source_run']} of `{Path(w['source']).name}`, RMSE {w['rmse']:.4g} N over "
+            f"{w['rows']} rows, {100 * w['stop_share']:.1f} % of its own squared error at a "
+            f"joint stop ({w['stop_rows']} rows) and {100 * w['flight_share']:.1f} % in flight "
+            f"({w['flight_rows']} rows; a stop's reaction torque is not in the motor torques). "
+            f"The other {len(rest)} runs, whole: {rmse:.4g} N over {n} rows ({below} of them "
+            f"below 0.01 N; the worst {rest[0]['rmse']:.4g} N).")
+
+
 def watch_sentence(s1: dict, name: str, label: str) -> str:
     """Markdown sentence: when a stage-1 run's watched set ``name`` (``metrics["watch"]``) first
     went below the target, and from which epoch it stayed there."""
@@ -667,7 +690,7 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
         why = (f"; the flight/landing rows hold {100 * share:.0f} % of its squared error"
                if share else "")
         lines += ["", "Held-out runs, all rows: not below 0.01 N "
-                  f"({s1['val']['rmse']:.4g} N at the end{why})."]
+                  f"({s1['val']['rmse']:.4g} N at the end{why})." + worst_run_sentence(s1)]
 
     watched = (s1.get("watch") or {}).get("logs", {})
     if watched.get(HELDOUT_WATCH):

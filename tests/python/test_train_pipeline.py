@@ -41,6 +41,9 @@ def test_stage1_train_then_evaluate(tmp_path: Path, capsys: pytest.CaptureFixtur
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["split"].startswith("by run: 5 train runs, 1 validation runs")
     assert metrics["epochs_done"] == 3
+    (held,) = metrics["val_runs"]  # one held-out run, named in its own source
+    assert held["source"] == str(log) and 0 <= held["source_run"] < 6
+    assert held["rows"] == metrics["val"]["n"] and held["share"] == pytest.approx(1.0)
     assert (out / "checkpoint.pt").exists() and (out / "stage1.png").exists()
     capsys.readouterr()
     model = out / "stage1.safetensors"
@@ -66,13 +69,13 @@ def test_bridge_train_then_evaluate(tmp_path: Path, capsys: pytest.CaptureFixtur
     m = json.loads((out / "metrics.json").read_text())
     naive = m["contiguous"]["naive_test"]["mse"]
     assert m["contiguous"]["test"]["mse"] < naive  # the bridge beats the raw stage-1 estimate
-    assert m["final"]["architecture"].startswith("20-18x6-1")  # 2 x 8 + the linear skip's 2
+    assert m["final"]["architecture"].startswith("40-18x6-1")  # 2 x 8 + the linear skip's 2
     capsys.readouterr()
     rc = cli.main(["evaluate", "--model", str(out / "bridge.safetensors"), "--data", str(part),
                    "--json"])
     assert rc == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert res["kind"] == "sim2real" and res["n"] == 24_000 - 380
+    assert res["kind"] == "sim2real" and res["n"] == 24_000 - 195  # 40 x 5 ms window
     assert res["mse"] < naive
 
 

@@ -114,3 +114,25 @@ def test_collector_rows_end_each_run_at_its_first_bad_row() -> None:
     kept = [int(keep[a:a + 100].sum()) for a in range(0, n, 100)]
     assert kept == [100, 60, 30, 10]
     assert keep[:100].all() and keep[100:160].all() and not keep[160:200].any()
+
+
+def test_by_run_finds_the_run_and_the_rows_that_hold_the_error() -> None:
+    from grf_train.metrics import by_run
+
+    runs = np.repeat([3, 8, 5], 100)
+    measured = np.full(300, 20.0)
+    estimate = measured + 0.001
+    estimate[150:155] += 100.0  # run 8: five rows at a stop far off
+    stop = np.zeros(300, dtype=bool)
+    stop[148:160] = True
+    estimate[20] = np.nan  # left out, as in scores()
+    out = by_run(estimate, measured, runs, {"stop": stop})
+    assert [r["run"] for r in out][0] == 8
+    worst = out[0]
+    assert worst["share"] > 0.999 and worst["stop_rows"] == 12
+    assert worst["stop_share"] > 0.9999
+    assert {r["run"]: r["rows"] for r in out} == {3: 99, 8: 100, 5: 100}
+    assert out[1]["rmse"] == pytest.approx(0.001)
+    assert sum(r["share"] for r in out) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="differ"):
+        by_run(estimate, measured[:10], runs)

@@ -150,6 +150,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         BridgeRecipe,
         contiguous_cuts,
         evaluate_windows,
+        head_cut,
         stance_gate,
         train_bridge,
         windows,
@@ -159,12 +160,13 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
     x, y = arrays["x"], arrays["y"]
     if spec["max_rows"]:
         x, y = x[: spec["max_rows"]], y[: spec["max_rows"]]
-    _, c2 = contiguous_cuts(x)
-    wtr, ttr, _ = windows(x, y, [(0, c2)], count, interval)
-    wte, tte, _ = windows(x, y, [(c2, len(x))], count, interval)
     recipe = BridgeRecipe(count=count, interval_ms=interval, epochs=spec["epochs"],
                           ensemble=spec.get("ensemble", 1))
-    recipe.stance_min = stance_gate(recipe.stance_min, x[:c2])
+    _, c2 = contiguous_cuts(x)
+    h0 = head_cut(x, recipe.drop_head, c2)  # the oldest rows are left out, as in train-bridge
+    wtr, ttr, _ = windows(x, y, [(h0, c2)], count, interval)
+    wte, tte, _ = windows(x, y, [(c2, len(x))], count, interval)
+    recipe.stance_min = stance_gate(recipe.stance_min, x[h0:c2])
     model, _, secs = train_bridge(wtr, ttr, wtr[:0], ttr[:0], recipe)
     s, _ = evaluate_windows(model, wte, tte, recipe.stance_min)
     path = out / f"table5-{count}x{interval}ms.safetensors"
@@ -317,8 +319,9 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
             f"{r['mse']:.4g} | {r['r2']:.4f} | {r['train_s']:.0f} | {r['paper_mse'] or '-'} |\n"
             for r in rows)
         note = ("\nMSE on the contiguous held-out part (last ~22 % of the rows, cut in a rest "
-                "period), default bridge recipe with one seed per cell (the deployed default "
-                "averages 4).\n")
+                "period), default bridge recipe (the oldest rows left out, as in train-bridge) "
+                "with one seed per cell; the deployed default averages 4 and uses a 40 x 5 ms "
+                "window, which is not a cell of this grid (grf_train.bridge says why).\n")
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     w.writeheader()

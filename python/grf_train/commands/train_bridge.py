@@ -51,8 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="Sim2Real 2-column CSV or a measured log")
     parser.add_argument("--stage1", help="stage-1 model (safetensors) for measured logs")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--count", type=int, default=d.count, help="stage-1 samples per window")
-    parser.add_argument("--interval", type=int, default=d.interval_ms, help="sample spacing, ms")
+    parser.add_argument("--count", type=int, default=d.count,
+                        help=f"stage-1 samples per window (default {d.count}; the paper's 20)")
+    parser.add_argument("--interval", type=int, default=d.interval_ms,
+                        help=f"sample spacing, ms (default {d.interval_ms}; the paper's 20: "
+                        "grf_train.bridge says why)")
     parser.add_argument("--hidden", default="8x6", help="hidden layers, e.g. 8x6 or 16,16,8")
     parser.add_argument("--activation", default=d.activation)
     parser.add_argument("--design", default=d.design, choices=["offsets", "raw"],

@@ -26,7 +26,7 @@ import torch
 from grf_train import weights
 from grf_train.commands import force_or_none
 from grf_train.data import DataError, read_log, run_ids, stage1_features
-from grf_train.metrics import fmt, scores
+from grf_train.metrics import by_run, fmt, scores
 from grf_train.models import MLP, describe, to_format
 from grf_train.plots import estimate_vs_measured, training_curves
 from grf_train.prior import StaticMap
@@ -193,10 +193,13 @@ def gather(args: argparse.Namespace
     masks: ``settled`` (in contact, no flight in the last 100 ms, no joint of ``--robot`` at
     its stop; all True without a ``contact`` column), ``flight`` (foot off the ground) and
     ``collector`` (the rows the authors' data collector keeps, ``evaluate.collector_rows``;
-    all True without a ``contact`` column)."""
-    from grf_train.commands.evaluate import collector_rows, stance_rows
+    all True without a ``contact`` column), ``stop`` (a joint of ``--robot`` at its stop,
+    ``evaluate.away_from_stops``; all False without ``--robot``), and per row the run id in
+    its own source (``source_run``; -1 without run ids) and the source's index
+    (``source``)."""
+    from grf_train.commands.evaluate import away_from_stops, collector_rows, stance_rows
 
-    xs, ys, rs, ss, fs, cs = [], [], [], [], [], []
+    xs, ys, rs, ss, fs, cs, ps, rids, srcs = [], [], [], [], [], [], [], [], []
     sources: list[dict] = []
     next_run = 0
 
@@ -219,6 +222,10 @@ def gather(args: argparse.Namespace
                   else np.zeros(len(rows), dtype=bool))
         cs.append(collector_rows(c)[0][rows] if "contact" in cols
                   else np.ones(len(rows), dtype=bool))
+        ps.append(~away_from_stops(cols, args.robot)[rows] if args.robot is not None
+                  else np.zeros(len(rows), dtype=bool))
+        rids.append(runs[rows] if has_runs else np.full(len(rows), -1))
+        srcs.append(np.full(len(rows), len(sources)))
         rs.append(r + next_run if has_runs else np.full(len(y), -1 - len(sources)))
         next_run += int(r.max()) + 1
         sources.append({"source": label, "rows": int(len(cols["t"])), "feature_rows": len(y),
@@ -239,8 +246,26 @@ def gather(args: argparse.Namespace
             f"seed {args.seed + 2000}")
     if not xs:
         raise ValueError("no training data: give --data, --randomize and/or --slow-runs")
-    masks = {k: np.concatenate(v) for k, v in (("settled", ss), ("flight", fs), ("collector", cs))}
+    masks = {k: np.concatenate(v) for k, v in (("settled", ss), ("flight", fs), ("collector", cs),
+                                               ("stop", ps), ("source_run", rids),
+                                               ("source", srcs))}
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(rs), sources, masks
+
+
+def held_out_runs(estimate: np.ndarray, measured: np.ndarray, rows: np.ndarray,
+                  runs: np.ndarray, masks: dict[str, np.ndarray], sources: list[dict]
+                  ) -> list[dict]:
+    """:func:`metrics.by_run` over the held-out ``rows`` (indices into :func:`gather`'s
+    arrays), worst run first, each entry naming its source and its run id there, with the
+    share of its squared error at joint stops and in flight."""
+    flags = {"stop": masks["stop"][rows], "flight": masks["flight"][rows]}
+    out = by_run(estimate, measured, runs[rows], flags)
+    first = {int(r): i for i, r in enumerate(runs[rows])}
+    for entry in out:
+        i = rows[first[int(entry["run"])]]
+        entry["source"] = sources[int(masks["source"][i])]["source"]
+        entry["source_run"] = int(masks["source_run"][i])
+    return out
 
 
 def split(runs: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray, str]:
@@ -417,6 +442,7 @@ def run(args: argparse.Namespace) -> int:
                     "train_on": args.train_on, "others_weight": args.others_weight,
                     "output_min": args.output_min,
                     "prior": prior.spec if prior else None,
+                    "val_runs": held_out_runs(pv, y[i_va], i_va, runs, masks, sources),
                     "history": hist.to_dict(),
                     "train_seconds": hist.seconds,
                     "seconds": time.perf_counter() - t_start,
@@ -437,6 +463,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"stage 1 ({describe(model)}), {how}: validation {fmt(s_va)}")
         print(f"{len(hist.epochs)} epochs in {hist.seconds:.1f} s ({hist.stopped}); "
               f"wrote {path}, {out / 'metrics.json'}, {ckpt_path}, {plot}")
+        worst = metrics["val_runs"][0] if len(metrics["val_runs"]) > 1 else None
+        if worst is not None:
+            print(f"worst held-out run: {worst['source']} run {worst['source_run']}, RMSE "
+                  f"{worst['rmse']:.4g} N, {100 * worst['share']:.1f} % of the squared error "
+                  f"({100 * worst['stop_share']:.1f} % of its own at joint stops, "
+                  f"{100 * worst['flight_share']:.1f} % in flight)")
         for name, w in (metrics.get("watch") or {}).get("logs", {}).items():
             when = (f"below {args.watch_target:g} N after epoch {w['first_epoch_below']} "
                     f"({w['seconds_to_target']:.1f} s)" if w["seconds_to_target"] is not None
