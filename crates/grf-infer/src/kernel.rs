@@ -6,6 +6,11 @@
 //! in independent registers to hide FMA latency. A layer with one output is a dot product over
 //! the input padded to a multiple of 8. Padding weights and biases are zero, so padded
 //! activations stay zero (every activation maps 0 to 0).
+//!
+//! Block structure (found at load): for each chunk of 8 outputs the layer keeps the range of
+//! inputs holding its nonzero weights. When those ranges cover at most half of the weights (the
+//! block-diagonal hidden layers of an averaged ensemble, `grf_train.models.ensemble`), each
+//! chunk sums over its own range only; the zeros it skips add nothing to the dense sum.
 
 use crate::act::Activation;
 
@@ -31,6 +36,12 @@ pub(crate) struct Layer {
     pub w: Vec<f32>,
     /// `out_pad` entries (zero padding).
     pub b: Vec<f32>,
+    /// `Cols`: per chunk of 8 outputs, the inputs `[lo, hi)` holding its nonzero weights
+    /// (`(0, 0)` for a chunk of zeros); `Dot`: empty.
+    pub spans: Vec<(usize, usize)>,
+    /// True when the spans cover at most half of `in_dim * out_pad`: the kernels then sum each
+    /// chunk over its span only.
+    pub sparse: bool,
 }
 
 /// Round up to a multiple of 8.
@@ -50,12 +61,13 @@ impl Layer {
             row[..in_dim].copy_from_slice(&w[..in_dim]);
             Layer {
                 in_dim,
-
                 in_pad,
                 out_pad,
                 kind: Kind::Dot,
                 w: row,
                 b: bias,
+                spans: Vec::new(),
+                sparse: false,
             }
         } else {
             let mut cols = vec![0.0f32; in_dim * out_pad];
@@ -64,16 +76,46 @@ impl Layer {
                     cols[j * out_pad + o] = w[o * in_dim + j];
                 }
             }
+            let spans: Vec<(usize, usize)> = (0..out_pad / 8)
+                .map(|c| {
+                    let nonzero = |j: &usize| {
+                        cols[j * out_pad + 8 * c..j * out_pad + 8 * c + 8]
+                            .iter()
+                            .any(|v| *v != 0.0)
+                    };
+                    match ((0..in_dim).find(nonzero), (0..in_dim).rev().find(nonzero)) {
+                        (Some(lo), Some(hi)) => (lo, hi + 1),
+                        _ => (0, 0),
+                    }
+                })
+                .collect();
+            let covered: usize = spans.iter().map(|(lo, hi)| hi - lo).sum();
             Layer {
                 in_dim,
-
                 in_pad,
                 out_pad,
                 kind: Kind::Cols,
                 w: cols,
                 b: bias,
+                sparse: 2 * covered <= in_dim * (out_pad / 8),
+                spans,
             }
         }
+    }
+
+    /// The inputs `[lo, hi)` holding the nonzero weights of the `n` output chunks of 8 from
+    /// chunk `c` on (`(0, 0)` when they are all zero).
+    pub(crate) fn span(&self, c: usize, n: usize) -> (usize, usize) {
+        self.spans[c..c + n]
+            .iter()
+            .filter(|(lo, hi)| hi > lo)
+            .fold((0, 0), |(a, b), &(lo, hi)| {
+                if b == 0 {
+                    (lo, hi)
+                } else {
+                    (a.min(lo), b.max(hi))
+                }
+            })
     }
 }
 
@@ -174,6 +216,19 @@ mod portable {
 
     fn layer(l: &Layer, x: &[f32], y: &mut [f32]) {
         match l.kind {
+            Kind::Cols if l.sparse => {
+                let y = &mut y[..l.out_pad];
+                y.copy_from_slice(&l.b);
+                for (c, &(lo, hi)) in l.spans.iter().enumerate() {
+                    let yc = &mut y[8 * c..8 * c + 8];
+                    for (j, &xj) in x.iter().enumerate().take(hi).skip(lo) {
+                        let col = &l.w[j * l.out_pad + 8 * c..j * l.out_pad + 8 * c + 8];
+                        for (yo, wo) in yc.iter_mut().zip(col) {
+                            *yo += wo * xj;
+                        }
+                    }
+                }
+            }
             Kind::Cols => {
                 let y = &mut y[..l.out_pad];
                 y.copy_from_slice(&l.b);
@@ -238,24 +293,33 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn cols(l: &Layer, x: *const f32, y: *mut f32) {
         let chunks = l.out_pad / 8;
+        let all = (0, l.in_dim);
         let mut c = 0;
-        // SAFETY: every tile stays inside `out_pad` columns; x holds `in_dim` values.
+        // SAFETY: every tile stays inside `out_pad` columns; x holds `in_dim` values and every
+        // span lies inside `0..in_dim`.
         unsafe {
+            if l.sparse {
+                for c in 0..chunks {
+                    tile::<1, 4>(l, c, x, y, l.span(c, 1));
+                }
+                return;
+            }
             while c + 4 <= chunks {
-                tile::<4, 2>(l, c, x, y);
+                tile::<4, 2>(l, c, x, y, all);
                 c += 4;
             }
             while c + 2 <= chunks {
-                tile::<2, 4>(l, c, x, y);
+                tile::<2, 4>(l, c, x, y, all);
                 c += 2;
             }
             if c < chunks {
-                tile::<1, 4>(l, c, x, y);
+                tile::<1, 4>(l, c, x, y, all);
             }
         }
     }
 
-    /// `R` chunks of 8 outputs starting at chunk `c`, `S` independent accumulator sets over inputs.
+    /// `R` chunks of 8 outputs starting at chunk `c`, `S` independent accumulator sets over the
+    /// inputs `[lo, hi)` of `span` (all weights of these outputs outside it are zero).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     #[allow(clippy::needless_range_loop)] // fixed-size register tiles, indexed on purpose
@@ -264,15 +328,17 @@ mod avx2 {
         c: usize,
         x: *const f32,
         y: *mut f32,
+        span: (usize, usize),
     ) {
         let ld = l.out_pad;
-        let n = l.in_dim;
+        let (lo, n) = span;
         let w = l.w.as_ptr();
         let off = c * 8;
-        // SAFETY: j < in_dim, off + 8R <= out_pad: inside `w` (in_dim * out_pad) and `y`/`b`.
+        // SAFETY: lo <= j < hi <= in_dim, off + 8R <= out_pad: inside `w` (in_dim * out_pad)
+        // and `y`/`b`.
         unsafe {
             let mut acc = [[_mm256_setzero_ps(); R]; S];
-            let mut j = 0;
+            let mut j = lo;
             while j + S <= n {
                 for s in 0..S {
                     let xs = _mm256_set1_ps(*x.add(j + s));
@@ -463,24 +529,35 @@ mod avx512 {
     unsafe fn cols(l: &Layer, x: *const f32, y: *mut f32) {
         // 16-wide chunks, then an 8-wide remainder with AVX2.
         let chunks16 = l.out_pad / 16;
+        let all = (0, l.in_dim);
         let mut c = 0;
-        // SAFETY: tiles stay inside `out_pad`; x holds `in_dim` values.
+        // SAFETY: tiles stay inside `out_pad`; x holds `in_dim` values and every span lies
+        // inside `0..in_dim`.
         unsafe {
-            while c + 2 <= chunks16 {
-                tile::<2, 4>(l, c, x, y);
-                c += 2;
-            }
-            if c < chunks16 {
-                tile::<1, 4>(l, c, x, y);
-                c += 1;
+            if l.sparse {
+                while c < chunks16 {
+                    tile::<1, 4>(l, c, x, y, l.span(2 * c, 2));
+                    c += 1;
+                }
+            } else {
+                while c + 2 <= chunks16 {
+                    tile::<2, 4>(l, c, x, y, all);
+                    c += 2;
+                }
+                if c < chunks16 {
+                    tile::<1, 4>(l, c, x, y, all);
+                    c += 1;
+                }
             }
             if c * 16 < l.out_pad {
-                avx2::tile::<1, 4>(l, c * 2, x, y);
+                let span = if l.sparse { l.span(2 * c, 1) } else { all };
+                avx2::tile::<1, 4>(l, c * 2, x, y, span);
             }
         }
     }
 
-    /// `R` chunks of 16 outputs starting at 16-chunk `c`, `S` accumulator sets over inputs.
+    /// `R` chunks of 16 outputs starting at 16-chunk `c`, `S` accumulator sets over the inputs
+    /// `[lo, hi)` of `span` (all weights of these outputs outside it are zero).
     #[target_feature(enable = "avx512f,avx2,fma")]
     #[inline]
     #[allow(clippy::needless_range_loop)] // fixed-size register tiles, indexed on purpose
@@ -489,15 +566,17 @@ mod avx512 {
         c: usize,
         x: *const f32,
         y: *mut f32,
+        span: (usize, usize),
     ) {
         let ld = l.out_pad;
-        let n = l.in_dim;
+        let (lo, n) = span;
         let w = l.w.as_ptr();
         let off = c * 16;
-        // SAFETY: j < in_dim, off + 16R <= out_pad: inside `w` (in_dim * out_pad) and `y`/`b`.
+        // SAFETY: lo <= j < hi <= in_dim, off + 16R <= out_pad: inside `w` (in_dim * out_pad)
+        // and `y`/`b`.
         unsafe {
             let mut acc = [[_mm512_setzero_ps(); R]; S];
-            let mut j = 0;
+            let mut j = lo;
             while j + S <= n {
                 for s in 0..S {
                     let xs = _mm512_set1_ps(*x.add(j + s));
@@ -660,6 +739,67 @@ mod tests {
                     assert!(err <= 3e-7, "{isa:?} {act:?}({x}) = {y}, exact {r}");
                 }
             }
+        }
+    }
+
+    /// An averaged-ensemble shape: 40 inputs -> 34 (dense) -> 34 -> 34 (4 blocks of 8 and a
+    /// 2 x 2 block, as `grf_train.models.ensemble` plus the linear skip) -> 1.
+    fn ensemble_layers() -> Vec<(usize, usize, Vec<f32>, Vec<f32>)> {
+        let mut seed = 7u32;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        let block = |o: usize, j: usize| (o < 32 && o / 8 == j / 8) || (o >= 32 && j >= 32);
+        let mut layers = Vec::new();
+        let dense: Vec<f32> = (0..34 * 40).map(|_| rnd()).collect();
+        layers.push((34, 40, dense, (0..34).map(|_| rnd()).collect()));
+        for _ in 0..2 {
+            let w = (0..34 * 34)
+                .map(|k| if block(k / 34, k % 34) { rnd() } else { 0.0 })
+                .collect();
+            layers.push((34, 34, w, (0..34).map(|_| rnd()).collect()));
+        }
+        layers.push((1, 34, (0..34).map(|_| rnd()).collect(), vec![rnd()]));
+        layers
+    }
+
+    #[test]
+    fn block_diagonal_layers_sum_only_their_blocks_and_match_the_dense_sum() {
+        let spec = ensemble_layers();
+        let layers: Vec<Layer> = spec
+            .iter()
+            .map(|(o, i, w, b)| Layer::from_torch(*o, *i, w, b))
+            .collect();
+        assert!(!layers[0].sparse && layers[1].sparse && layers[2].sparse);
+        assert_eq!(
+            layers[1].spans,
+            vec![(0, 8), (8, 16), (16, 24), (24, 32), (32, 34)]
+        );
+        assert_eq!(layers[1].span(0, 2), (0, 16));
+        let x: Vec<f32> = (0..40).map(|k| (k as f32 * 0.37).sin() * 2.0).collect();
+        // f64 reference over every weight, zeros included.
+        let mut a: Vec<f64> = x.iter().map(|v| *v as f64).collect();
+        for (n, (o, i, w, b)) in spec.iter().enumerate() {
+            let mut z: Vec<f64> = (0..*o)
+                .map(|r| b[r] as f64 + (0..*i).map(|j| w[r * i + j] as f64 * a[j]).sum::<f64>())
+                .collect();
+            if n + 1 < spec.len() {
+                z.iter_mut()
+                    .for_each(|v| *v = Activation::Swish.reference(*v));
+            }
+            a = z;
+        }
+        for isa in Isa::ALL.into_iter().filter(|i| i.supported()) {
+            let mut buf_a = vec![0.0f32; 48];
+            let mut buf_b = vec![0.0f32; 48];
+            buf_a[..40].copy_from_slice(&x);
+            let y = forward(isa, &layers, Activation::Swish, &mut buf_a, &mut buf_b);
+            assert!(
+                (y as f64 - a[0]).abs() <= 1e-5 * a[0].abs().max(1.0),
+                "{isa:?}: {y} vs {}",
+                a[0]
+            );
         }
     }
 
