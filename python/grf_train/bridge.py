@@ -38,7 +38,9 @@ level; the test part, which ranked 40 x 5 first, broke that tie. Mixing windows 
 ensemble (a member each of 20 x 20, 50 x 5, 50 x 10 and 5 x 50, on their union window) gave
 0.71-0.95 / 0.97-1.05 over four such groups, no better than 40 x 5 alone; distilling a
 12-member 40 x 5 ensemble (validation 0.73) into 4 members did not beat 4 plain members
-(0.96 on the teacher's outputs, 0.75 on their mean with the targets, 0.78 plain).
+(0.96 on the teacher's outputs, 0.75 on their mean with the targets, 0.78 plain). With the
+40 x 5 window, 45 epochs gave 0.83 / 1.10 (ensemble 0.67 / 0.95) and a learning rate of 5e-3
+0.97 / 1.08 (0.86 / 0.96): within the seed spread, not adopted.
 
 Those comparisons were one ensemble each, and the seeds alone move a 4-member ensemble's
 validation MSE over 0.89-1.06 N^2 (four disjoint groups of seeds 100-115; :func:`seed_spread`
