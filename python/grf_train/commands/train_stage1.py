@@ -197,7 +197,7 @@ def gather(args: argparse.Namespace
     ``evaluate.away_from_stops``; all False without ``--robot``), and per row the run id in
     its own source (``source_run``; -1 without run ids) and the source's index
     (``source``)."""
-    from grf_train.commands.evaluate import away_from_stops, collector_rows, stance_rows
+    from grf_train.commands.evaluate import away_from_stops, collector_rows, settled_stance
 
     xs, ys, rs, ss, fs, cs, ps, rids, srcs = [], [], [], [], [], [], [], [], []
     sources: list[dict] = []
@@ -216,14 +216,16 @@ def gather(args: argparse.Namespace
         _, r = np.unique(r, return_inverse=True)
         xs.append(x)
         ys.append(y)
-        ss.append(stance_rows(cols, args.robot)[rows] if "contact" in cols
+        stop = (~away_from_stops(cols, args.robot)[rows] if args.robot is not None
+                else np.zeros(len(rows), dtype=bool))
+        # settled stance as evaluate.stance_rows, with the stop rows computed once
+        ss.append(settled_stance(cols["contact"])[rows] & ~stop if "contact" in cols
                   else np.ones(len(rows), dtype=bool))
         fs.append(cols["contact"][rows] < 0.5 if "contact" in cols
                   else np.zeros(len(rows), dtype=bool))
         cs.append(collector_rows(c)[0][rows] if "contact" in cols
                   else np.ones(len(rows), dtype=bool))
-        ps.append(~away_from_stops(cols, args.robot)[rows] if args.robot is not None
-                  else np.zeros(len(rows), dtype=bool))
+        ps.append(stop)
         rids.append(runs[rows] if has_runs else np.full(len(rows), -1))
         srcs.append(np.full(len(rows), len(sources)))
         rs.append(r + next_run if has_runs else np.full(len(y), -1 - len(sources)))
@@ -260,9 +262,10 @@ def held_out_runs(estimate: np.ndarray, measured: np.ndarray, rows: np.ndarray,
     share of its squared error at joint stops and in flight."""
     flags = {"stop": masks["stop"][rows], "flight": masks["flight"][rows]}
     out = by_run(estimate, measured, runs[rows], flags)
-    first = {int(r): i for i, r in enumerate(runs[rows])}
+    ids, first = np.unique(runs[rows], return_index=True)
+    first_row = {int(r): int(rows[k]) for r, k in zip(ids, first, strict=True)}
     for entry in out:
-        i = rows[first[int(entry["run"])]]
+        i = first_row[int(entry["run"])]
         entry["source"] = sources[int(masks["source"][i])]["source"]
         entry["source_run"] = int(masks["source_run"][i])
     return out
