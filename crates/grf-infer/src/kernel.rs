@@ -39,8 +39,8 @@ pub(crate) struct Layer {
     /// `Cols`: per chunk of 8 outputs, the inputs `[lo, hi)` holding its nonzero weights
     /// (`(0, 0)` for a chunk of zeros); `Dot`: empty.
     pub spans: Vec<(usize, usize)>,
-    /// True when the spans cover at most half of `in_dim * out_pad`: the kernels then sum each
-    /// chunk over its span only.
+    /// True when the spans hold at most half of the dense work (`in_dim` inputs for each of
+    /// the `out_pad / 8` chunks): the kernels then sum each chunk over its span only.
     pub sparse: bool,
 }
 
