@@ -149,10 +149,13 @@ def armature_note(base: dict, arm: dict) -> str:
 
     Each of ``base`` and ``arm`` holds ``ratio`` (:func:`knee_nyquist_ratio`), ``zigzag``
     (:func:`zigzag_shares` of its independent sine runs), ``grf_max`` (N, its training log),
-    ``s1`` (the stage-1 metrics) and ``test`` (``evaluate --json`` on its independent sine runs);
+    ``rows_200`` and ``rows_200_stop`` (its rows above 200 N, and how many of them are at a
+    joint stop), ``s1`` (the stage-1 metrics) and ``test`` (``evaluate --json`` on its
+    independent sine runs);
     each also ``inertia`` (the knee's in flight, armature included, kg m^2); ``arm`` also
-    ``robot`` (its file), ``armature`` (kg m^2 at each joint) and ``budget`` (the error-budget
-    paragraph of its network)."""
+    ``robot`` (its file), ``armature`` (kg m^2 at each joint), ``budget`` (the error-budget
+    paragraph of its network) and optionally ``worst`` (markdown with a leading space: the
+    held-out run that holds its whole-run error)."""
     def z(d: dict) -> str:
         s = d["zigzag"]
         return f"{s['flight']:.0f} / {s['last30']:.0f} / {s['other']:.0f} %"
@@ -161,6 +164,9 @@ def armature_note(base: dict, arm: dict) -> str:
         s1 = d["s1"]
         parts = [s1.get("val"), s1.get("val_settled_stance"), s1.get("val_collector_rows")]
         return " / ".join(f"{p['rmse']:.3g}" if p else "-" for p in parts) + " N"
+
+    def big(d: dict) -> str:
+        return f"{d['grf_max']:.0f} N; {d['rows_200']} ({d['rows_200_stop']})"
 
     def test(d: dict) -> str:
         t = d["test"]
@@ -172,8 +178,8 @@ def armature_note(base: dict, arm: dict) -> str:
              "lift-off / other contact ticks", z(base), z(arm)),
             ("largest knee torque in flight", f"{base['zigzag']['peak_flight_nm']:.1f} N m",
              f"{arm['zigzag']['peak_flight_nm']:.1f} N m"),
-            ("largest GRF in the training log (landings)", f"{base['grf_max']:.0f} N",
-             f"{arm['grf_max']:.0f} N"),
+            ("largest GRF in the training log; its rows above 200 N (of them at a joint stop)",
+             big(base), big(arm)),
             ("held-out runs: all / settled stance / collector rows", held(base), held(arm)),
             ("independent sine runs: all / settled stance / flight-landing / collector rows",
              test(base), test(arm))]
@@ -188,9 +194,10 @@ def armature_note(base: dict, arm: dict) -> str:
     stopped = arm["zigzag"]["flight"] < 10 <= base["zigzag"]["flight"]
     share = landing_share(arm["s1"])
     tail = ("The armature stops the zig-zag" if stopped else "The zig-zag stays")
-    tail += (f" but not the landing impacts, which still dominate whole runs (the flight/landing "
-             f"rows hold {100 * share:.0f} % of the held-out runs' squared error). "
-             if share > 0.9 else ". ")
+    tail += (f" but not the impacts, which still dominate whole runs (the flight/landing "
+             f"rows hold {100 * share:.0f} % of the held-out runs' squared error)."
+             if share > 0.9 else ".")
+    tail += arm.get("worst", "") + " "
     budget = arm["budget"].strip()
     weight = arm["armature"] / (arm["inertia"] - arm["armature"])
     out += ["", tail + "With the armature, the rotor's inertial torque (armature times joint "

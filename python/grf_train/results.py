@@ -258,6 +258,7 @@ def armature_step(d: Path, args: argparse.Namespace, build: str, s1: dict, evals
     import numpy as np
 
     from grf_train.closeloop.robot import load_params
+    from grf_train.commands.evaluate import away_from_stops
     from grf_train.data import read_log
 
     text = with_armature(args.robot)
@@ -283,14 +284,19 @@ def armature_step(d: Path, args: argparse.Namespace, build: str, s1: dict, evals
 
     def side(spec: str, metrics: dict, ev: dict, log: Path, test_log: Path) -> dict:
         ratio, inertia = knee_nyquist_ratio(spec)
+        cols = read_log(log)
+        big = cols["grf"] > 200.0
         return {"ratio": ratio, "inertia": inertia, "zigzag": zigzag_shares(read_log(test_log)),
-                "grf_max": float(np.max(read_log(log)["grf"])), "s1": metrics, "test": ev}
+                "grf_max": float(np.max(cols["grf"])), "rows_200": int(big.sum()),
+                "rows_200_stop": int((big & ~away_from_stops(cols, spec)).sum()),
+                "s1": metrics, "test": ev}
 
     arm = side(str(robot), json.loads((s1dir / "metrics.json").read_text()), a_eval, a_sim,
                a_test)
     arm.update({"robot": robot.relative_to(ROOT) if robot.is_relative_to(ROOT) else robot,
                 "armature": load_params(str(robot)).knee_armature,
-                "budget": error_budget(model, a_test, str(robot))})
+                "budget": error_budget(model, a_test, str(robot)),
+                "worst": worst_run_sentence(arm["s1"], "held-out runs with the armature")})
     base = side(args.robot, s1, evals.get("sine-grid-test", {}), sim, test)
     return armature_note(base, arm)
 
@@ -476,10 +482,11 @@ def _at_epoch(epoch: int | None, seconds: float | None) -> str:
     return "not reached" if epoch is None else f"epoch {epoch}, {seconds:.0f} s"
 
 
-def worst_run_sentence(s1: dict) -> str:
-    """Markdown (with a leading space): how much of the held-out squared error one run holds,
-    what share of that run's is at joint stops and in flight, and the other runs' whole-run
-    RMSE; empty without per-run scores (``val_runs``) or with a single held-out run."""
+def worst_run_sentence(s1: dict, what: str = "runs") -> str:
+    """Markdown (with a leading space): how much of the held-out squared error one of the
+    ``what`` holds, what share of that run's is at joint stops and in flight, and the other
+    runs' whole-run RMSE; empty without per-run scores (``val_runs``) or with a single
+    held-out run."""
     runs = s1.get("val_runs") or []
     if len(runs) < 2:
         return ""
@@ -489,7 +496,7 @@ def worst_run_sentence(s1: dict) -> str:
     below = sum(r["rmse"] < 0.01 for r in rest)
     pct = 100 * w["share"]
     held = f"{pct:.2f} % of it" if pct < 99.995 else f"all but {100 - pct:.1g} % of it"
-    return (f" One of the {len(runs)} runs holds {held}: run "
+    return (f" One of the {len(runs)} {what} holds {held}: run "
             f"{w['source_run']} of `{Path(w['source']).name}`, RMSE {w['rmse']:.4g} N over "
             f"{w['rows']} rows, {100 * w['stop_share']:.1f} % of its own squared error at a "
             f"joint stop ({w['stop_rows']} rows) and {100 * w['flight_share']:.1f} % in flight "

@@ -51,3 +51,24 @@ def test_the_landing_share_is_the_flight_rows_part_of_the_squared_error() -> Non
     s1["val"]["rmse"] = 3.0  # the stance rows add the other 90 % of the squared error
     assert abs(landing_share(s1) - 0.1) < 1e-12
     assert landing_share({"val": {"rmse": 0.1, "n": 5}, "val_flight_landing": None}) == 0.0
+
+
+def test_armature_note_counts_the_big_rows_at_stops_and_names_the_worst_run() -> None:
+    from grf_train.chatter import armature_note
+
+    def side(grf_max: float, big: int, at_stop: int, flight: float) -> dict:
+        s1 = {"val": {"rmse": 30.0, "n": 100}, "val_flight_landing": {"rmse": 95.0, "n": 10},
+              "val_settled_stance": {"rmse": 0.01, "n": 90}, "val_collector_rows": None}
+        return {"ratio": 2.5, "inertia": 0.001, "grf_max": grf_max, "rows_200": big,
+                "rows_200_stop": at_stop, "s1": s1, "test": {"rmse": 1.0},
+                "zigzag": {"flight": flight, "last30": 40.0, "other": 3.0,
+                           "peak_flight_nm": 20.0}}
+
+    base = side(2115.0, 72, 65, 99.0)
+    arm = {**side(2883.0, 92, 16, 1.0), "robot": "robot.toml", "armature": 0.0275,
+           "inertia": 0.0285, "budget": "Where the error lives: here.",
+           "worst": " One of the 11 held-out runs holds 86 % of it."}
+    text = armature_note(base, arm)
+    assert "| 2115 N; 72 (65) | 2883 N; 92 (16) |" in text
+    assert "stops the zig-zag but not the impacts" in text
+    assert "One of the 11 held-out runs holds 86 % of it. With the armature" in text
