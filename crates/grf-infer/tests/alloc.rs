@@ -4,26 +4,30 @@ mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use grf_infer::bench::demo_states;
 use grf_infer::{GrfEstimator, JointState, TwoStageEstimator};
 
 struct Counting;
 
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
 thread_local! {
-    /// Only allocations made by the measuring thread count (the test harness's own threads
-    /// may allocate meanwhile).
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    /// Allocations of this thread while it counts (`Some`): per thread, since the test
+    /// harness's threads and the other test allocate meanwhile (with a process-wide counter the
+    /// other test's allocation could land in this one's window, about one run in forty).
+    static ALLOCS: Cell<Option<usize>> = const { Cell::new(None) };
 }
 
 fn count() {
     // `try_with`: the allocator may run while a thread's locals are being torn down.
-    if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-    }
+    let _ = ALLOCS.try_with(|c| c.set(c.get().map(|n| n + 1)));
+}
+
+/// This thread's allocations while `f` runs.
+fn allocations_in<T>(f: impl FnOnce() -> T) -> (usize, T) {
+    ALLOCS.with(|c| c.set(Some(0)));
+    let out = f();
+    let n = ALLOCS.with(|c| c.replace(None)).unwrap_or(0);
+    (n, out)
 }
 
 // SAFETY: forwards to the system allocator; only counts.
@@ -50,14 +54,10 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn counter_sees_allocations() {
-    COUNTING.with(|c| c.set(true));
-    let before = ALLOCS.load(Ordering::SeqCst);
-    let v: Vec<u64> = std::hint::black_box(vec![1, 2, 3]);
-    let after = ALLOCS.load(Ordering::SeqCst);
-    COUNTING.with(|c| c.set(false));
+    let (allocs, v) = allocations_in(|| std::hint::black_box(vec![1u64, 2, 3]));
     assert_eq!(v.len(), 3);
     assert!(
-        after > before,
+        allocs > 0,
         "the counting allocator must see a Vec allocation"
     );
 }
@@ -76,26 +76,19 @@ fn no_allocation_in_100k_updates() {
     };
     let mut valid = 0usize;
     let mut sum = 0.0f64;
-    let before = ALLOCS.load(Ordering::SeqCst);
-    COUNTING.with(|c| c.set(true));
-    for i in 0..100_000 {
-        let e = est.update(&states[i % states.len()]);
-        if e.valid {
-            valid += 1;
-            sum += e.bridged;
+    let (allocs, ()) = allocations_in(|| {
+        for i in 0..100_000 {
+            let e = est.update(&states[i % states.len()]);
+            if e.valid {
+                valid += 1;
+                sum += e.bridged;
+            }
+            if i == 50_000 {
+                est.reset();
+            }
         }
-        if i == 50_000 {
-            est.reset();
-        }
-    }
-    COUNTING.with(|c| c.set(false));
-    let after = ALLOCS.load(Ordering::SeqCst);
-    assert_eq!(
-        after - before,
-        0,
-        "update allocated {} times",
-        after - before
-    );
+    });
+    assert_eq!(allocs, 0, "update allocated {allocs} times");
     assert!(valid > 99_000, "valid estimates: {valid}");
     assert!(sum.is_finite());
 }
