@@ -300,7 +300,7 @@ mod avx2 {
         unsafe {
             if l.sparse {
                 for c in 0..chunks {
-                    tile::<1, 4>(l, c, x, y, l.span(c, 1));
+                    tile::<1, 4>(l, c, x, y, l.spans[c]);
                 }
                 return;
             }
@@ -550,7 +550,7 @@ mod avx512 {
                 }
             }
             if c * 16 < l.out_pad {
-                let span = if l.sparse { l.span(2 * c, 1) } else { all };
+                let span = if l.sparse { l.spans[2 * c] } else { all };
                 avx2::tile::<1, 4>(l, c * 2, x, y, span);
             }
         }

@@ -6,11 +6,13 @@
 //! - [`ModelFile`]: the loader (typed [`LoadError`]s, never panics on bad bytes).
 //! - [`TwoStageEstimator`]: stage 1 on joint-state histories plus the optional Sim2Real bridge,
 //!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules.
-//! - [`bench`](mod@bench): timing helpers for any [`GrfEstimator`].
+//! - [`bench`](mod@bench): timing helpers for any [`GrfEstimator`]; [`alloc_probe`]: the
+//!   per-thread allocation count behind the no-allocation tests.
 
 #![warn(missing_docs)]
 
 pub mod act;
+pub mod alloc_probe;
 pub mod bench;
 pub mod error;
 pub mod estimate;

@@ -3,42 +3,10 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-
-static COUNT: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            COUNT.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            COUNT.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use grf_infer::alloc_probe::{CountingAllocator, allocations_in};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Both model-based observers, as `observers = ["smo", "momentum"]` selects them.
 fn observers(robot: &leg_model::Robot) -> leg_driver::estimators::EstimatorSet {
@@ -55,12 +23,8 @@ fn observers(robot: &leg_model::Robot) -> leg_driver::estimators::EstimatorSet {
 fn run_counting<B: leg_driver::can::CanBus>(
     d: &mut leg_driver::driver::Driver<B>,
 ) -> (u64, leg_driver::driver::ExitReason) {
-    ARMED.with(|a| a.set(true));
-    let before = COUNT.load(Ordering::Relaxed);
-    let exit = d.run();
-    let after = COUNT.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(false));
-    (after - before, exit)
+    let (n, exit) = allocations_in(|| d.run());
+    (n as u64, exit)
 }
 
 #[test]

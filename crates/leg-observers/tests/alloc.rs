@@ -1,57 +1,14 @@
 //! Zero heap allocations across 100,000 observer updates (counting global allocator), bad
 //! inputs and a reset included.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use grf_infer::alloc_probe::{CountingAllocator, allocations_in};
 use grf_infer::bench::demo_states;
 use grf_infer::{GrfEstimator, JointState};
 use leg_model::Robot;
 use leg_observers::Observer;
 
-struct Counting;
-
-thread_local! {
-    /// Allocations of this thread while it counts (`Some`): per thread, since the test
-    /// harness's main thread and the other tests allocate meanwhile (a process-wide counter
-    /// made this test fail about one run in six).
-    static ALLOCS: Cell<Option<usize>> = const { Cell::new(None) };
-}
-
-fn count() {
-    // `try_with`: the allocator may run while a thread's locals are being torn down.
-    let _ = ALLOCS.try_with(|c| c.set(c.get().map(|n| n + 1)));
-}
-
-/// This thread's allocations while `f` runs.
-fn allocations_in<T>(f: impl FnOnce() -> T) -> (usize, T) {
-    ALLOCS.with(|c| c.set(Some(0)));
-    let out = f();
-    let n = ALLOCS.with(|c| c.replace(None)).unwrap_or(0);
-    (n, out)
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn no_allocation_in_100k_updates() {
