@@ -301,6 +301,15 @@ impl<T: Copy> Ring<T> {
         let k = k.min(self.cap - 1);
         self.buf[self.head + self.cap - k]
     }
+
+    /// The `n` most recent samples, oldest first, as one contiguous slice (the mirrored storage
+    /// makes every window contiguous); `n` is capped at the capacity.
+    #[inline(always)]
+    pub fn recent(&self, n: usize) -> &[T] {
+        let n = n.min(self.cap);
+        let newest = self.head + self.cap;
+        &self.buf[newest + 1 - n..=newest]
+    }
 }
 
 #[cfg(test)]
@@ -323,5 +332,8 @@ mod tests {
             }
         }
         assert_eq!(r.capacity(), 5);
+        assert_eq!(r.recent(3), &[20, 21, 22]);
+        assert_eq!(r.recent(9), &[18, 19, 20, 21, 22], "capped at the capacity");
+        assert_eq!(r.recent(0), &[] as &[i32]);
     }
 }

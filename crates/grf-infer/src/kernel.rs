@@ -9,8 +9,12 @@
 //!
 //! Block structure (found at load): for each chunk of 8 outputs the layer keeps the range of
 //! inputs holding its nonzero weights. When those ranges cover at most half of the weights (the
-//! block-diagonal hidden layers of an averaged ensemble, `grf_train.models.ensemble`), each
-//! chunk sums over its own range only; the zeros it skips add nothing to the dense sum.
+//! block-diagonal hidden layers of an averaged ensemble, `grf_train.models.ensemble`), the layer
+//! is stored compact, chunk after chunk (each chunk's rows of 8 weights over its own range
+//! only), and each chunk sums over its range; the zeros it skips add nothing to the dense sum.
+//! Compact storage matters beyond the multiply-adds saved: the two stages run back to back every
+//! tick, and a dense 4-member bridge (34 KB) next to stage 1 (35 KB) overflows a 48 KB L1 data
+//! cache, so every tick reloaded weights from L2 (about 250 ns of the update, measured here).
 
 use crate::act::Activation;
 
@@ -32,7 +36,8 @@ pub(crate) struct Layer {
     /// Output length written to the output buffer (multiple of 8).
     pub out_pad: usize,
     pub kind: Kind,
-    /// `Cols`: `in_dim * out_pad`; `Dot`: `in_pad`.
+    /// `Cols`: `in_dim * out_pad` (dense) or, when `sparse`, chunk `c`'s rows of 8 weights for
+    /// the inputs of `spans[c]` from `starts[c]` on; `Dot`: `in_pad`.
     pub w: Vec<f32>,
     /// `out_pad` entries (zero padding).
     pub b: Vec<f32>,
@@ -40,8 +45,11 @@ pub(crate) struct Layer {
     /// (`(0, 0)` for a chunk of zeros); `Dot`: empty.
     pub spans: Vec<(usize, usize)>,
     /// True when the spans hold at most half of the dense work (`in_dim` inputs for each of
-    /// the `out_pad / 8` chunks): the kernels then sum each chunk over its span only.
+    /// the `out_pad / 8` chunks): `w` is then compact and the kernels sum each chunk over its
+    /// span only.
     pub sparse: bool,
+    /// `sparse` only: where chunk `c`'s block starts in `w` (`8 * (hi - lo)` weights).
+    pub starts: Vec<usize>,
 }
 
 /// Round up to a multiple of 8.
@@ -68,6 +76,7 @@ impl Layer {
                 b: bias,
                 spans: Vec::new(),
                 sparse: false,
+                starts: Vec::new(),
             }
         } else {
             let mut cols = vec![0.0f32; in_dim * out_pad];
@@ -90,32 +99,33 @@ impl Layer {
                 })
                 .collect();
             let covered: usize = spans.iter().map(|(lo, hi)| hi - lo).sum();
+            let sparse = 2 * covered <= in_dim * (out_pad / 8);
+            let (w, starts) = if sparse {
+                let mut compact = Vec::with_capacity(8 * covered);
+                let mut starts = Vec::with_capacity(spans.len());
+                for (c, &(lo, hi)) in spans.iter().enumerate() {
+                    starts.push(compact.len());
+                    for j in lo..hi {
+                        compact
+                            .extend_from_slice(&cols[j * out_pad + 8 * c..j * out_pad + 8 * c + 8]);
+                    }
+                }
+                (compact, starts)
+            } else {
+                (cols, Vec::new())
+            };
             Layer {
                 in_dim,
                 in_pad,
                 out_pad,
                 kind: Kind::Cols,
-                w: cols,
+                w,
                 b: bias,
-                sparse: 2 * covered <= in_dim * (out_pad / 8),
+                sparse,
                 spans,
+                starts,
             }
         }
-    }
-
-    /// The inputs `[lo, hi)` holding the nonzero weights of the `n` output chunks of 8 from
-    /// chunk `c` on (`(0, 0)` when they are all zero).
-    pub(crate) fn span(&self, c: usize, n: usize) -> (usize, usize) {
-        self.spans[c..c + n]
-            .iter()
-            .filter(|(lo, hi)| hi > lo)
-            .fold((0, 0), |(a, b), &(lo, hi)| {
-                if b == 0 {
-                    (lo, hi)
-                } else {
-                    (a.min(lo), b.max(hi))
-                }
-            })
     }
 }
 
@@ -219,11 +229,11 @@ mod portable {
             Kind::Cols if l.sparse => {
                 let y = &mut y[..l.out_pad];
                 y.copy_from_slice(&l.b);
-                for (c, &(lo, hi)) in l.spans.iter().enumerate() {
+                for (c, (&(lo, hi), &at)) in l.spans.iter().zip(&l.starts).enumerate() {
                     let yc = &mut y[8 * c..8 * c + 8];
-                    for (j, &xj) in x.iter().enumerate().take(hi).skip(lo) {
-                        let col = &l.w[j * l.out_pad + 8 * c..j * l.out_pad + 8 * c + 8];
-                        for (yo, wo) in yc.iter_mut().zip(col) {
+                    let block = &l.w[at..at + 8 * (hi - lo)];
+                    for (row, &xj) in block.chunks_exact(8).zip(&x[lo..hi]) {
+                        for (yo, wo) in yc.iter_mut().zip(row) {
                             *yo += wo * xj;
                         }
                     }
@@ -277,12 +287,16 @@ mod avx2 {
             assert!(src.len() >= l.in_pad && dst.len() >= l.out_pad);
             // SAFETY: lengths checked above; weights sized by `Layer::from_torch`.
             unsafe {
+                // Hidden layers apply the activation on registers before the store.
+                let hidden = (i < last).then_some(act);
                 match l.kind {
-                    Kind::Cols => cols(l, src.as_ptr(), dst.as_mut_ptr()),
-                    Kind::Dot => dot(l, src.as_ptr(), dst.as_mut_ptr()),
-                }
-                if i < last {
-                    activate(act, dst.as_mut_ptr(), l.out_pad);
+                    Kind::Cols => cols(l, src.as_ptr(), dst.as_mut_ptr(), hidden),
+                    Kind::Dot => {
+                        dot(l, src.as_ptr(), dst.as_mut_ptr());
+                        if i < last {
+                            activate(act, dst.as_mut_ptr(), l.out_pad);
+                        }
+                    }
                 }
             }
             std::mem::swap(&mut src, &mut dst);
@@ -291,58 +305,117 @@ mod avx2 {
     }
 
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn cols(l: &Layer, x: *const f32, y: *mut f32) {
+    pub(super) unsafe fn cols(l: &Layer, x: *const f32, y: *mut f32, act: Option<Activation>) {
         let chunks = l.out_pad / 8;
-        let all = (0, l.in_dim);
         let mut c = 0;
         // SAFETY: every tile stays inside `out_pad` columns; x holds `in_dim` values and every
         // span lies inside `0..in_dim`.
         unsafe {
             if l.sparse {
                 for c in 0..chunks {
-                    tile::<1, 4>(l, c, x, y, l.spans[c]);
+                    chunk(l, c, x, y, act);
                 }
                 return;
             }
             while c + 4 <= chunks {
-                tile::<4, 2>(l, c, x, y, all);
+                tile::<4, 2>(l, c, x, y, act);
                 c += 4;
             }
             while c + 2 <= chunks {
-                tile::<2, 4>(l, c, x, y, all);
+                tile::<2, 4>(l, c, x, y, act);
                 c += 2;
             }
             if c < chunks {
-                tile::<1, 4>(l, c, x, y, all);
+                tile::<1, 4>(l, c, x, y, act);
             }
         }
     }
 
-    /// `R` chunks of 8 outputs starting at chunk `c`, `S` independent accumulator sets over the
-    /// inputs `[lo, hi)` of `span` (all weights of these outputs outside it are zero).
+    /// Chunk `c` of a compact (`sparse`) layer: its 8 outputs over the inputs of its span,
+    /// then `act`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    #[allow(clippy::needless_range_loop)] // fixed-size register tiles, indexed on purpose
+    pub(super) unsafe fn chunk(
+        l: &Layer,
+        c: usize,
+        x: *const f32,
+        y: *mut f32,
+        act: Option<Activation>,
+    ) {
+        let (lo, hi) = l.spans[c];
+        // SAFETY: chunk c's block of 8 (hi - lo) weights starts at starts[c] inside `w`; x holds
+        // in_dim >= hi values; 8 c + 8 <= out_pad.
+        unsafe {
+            let w = l.w.as_ptr().add(l.starts[c]);
+            rows::<1, 4>(
+                w,
+                8,
+                x.add(lo),
+                hi - lo,
+                l.b.as_ptr().add(8 * c),
+                y.add(8 * c),
+                act,
+            );
+        }
+    }
+
+    /// `R` chunks of 8 outputs of a dense layer, starting at chunk `c`, over all its inputs,
+    /// then `act`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
     pub(super) unsafe fn tile<const R: usize, const S: usize>(
         l: &Layer,
         c: usize,
         x: *const f32,
         y: *mut f32,
-        span: (usize, usize),
+        act: Option<Activation>,
     ) {
-        let ld = l.out_pad;
-        let (lo, n) = span;
-        let w = l.w.as_ptr();
-        let off = c * 8;
-        // SAFETY: lo <= j < hi <= in_dim, off + 8R <= out_pad: inside `w` (in_dim * out_pad)
-        // and `y`/`b`.
+        let off = 8 * c;
+        // SAFETY: column j of the outputs off..off + 8 R starts at j * out_pad + off, inside
+        // `w` (in_dim * out_pad) for j < in_dim; off + 8 R <= out_pad.
         unsafe {
+            let w = l.w.as_ptr().add(off);
+            rows::<R, S>(
+                w,
+                l.out_pad,
+                x,
+                l.in_dim,
+                l.b.as_ptr().add(off),
+                y.add(off),
+                act,
+            );
+        }
+    }
+
+    /// `y[..8 R] = act(b[..8 R] + sum_j x[j] w[j ld..j ld + 8 R])` for `j < n` (`None`: no
+    /// activation), with `S` independent accumulator sets to hide the FMA latency.
+    ///
+    /// # Safety
+    /// `w` holds `(n - 1) ld + 8 R` values, `x` holds `n`, `b` and `y` hold `8 R`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::needless_range_loop)] // fixed-size register tiles, indexed on purpose
+    unsafe fn rows<const R: usize, const S: usize>(
+        w: *const f32,
+        ld: usize,
+        x: *const f32,
+        n: usize,
+        b: *const f32,
+        y: *mut f32,
+        act: Option<Activation>,
+    ) {
+        // SAFETY: j < n throughout, as the caller guarantees.
+        unsafe {
+            // The bias starts the first accumulator set (one add less on the critical path).
             let mut acc = [[_mm256_setzero_ps(); R]; S];
-            let mut j = lo;
+            for r in 0..R {
+                acc[0][r] = _mm256_loadu_ps(b.add(8 * r));
+            }
+            let mut j = 0;
             while j + S <= n {
                 for s in 0..S {
                     let xs = _mm256_set1_ps(*x.add(j + s));
-                    let col = w.add((j + s) * ld + off);
+                    let col = w.add((j + s) * ld);
                     for r in 0..R {
                         acc[s][r] = _mm256_fmadd_ps(_mm256_loadu_ps(col.add(8 * r)), xs, acc[s][r]);
                     }
@@ -351,19 +424,30 @@ mod avx2 {
             }
             while j < n {
                 let xs = _mm256_set1_ps(*x.add(j));
-                let col = w.add(j * ld + off);
+                let col = w.add(j * ld);
                 for r in 0..R {
                     acc[0][r] = _mm256_fmadd_ps(_mm256_loadu_ps(col.add(8 * r)), xs, acc[0][r]);
                 }
                 j += 1;
             }
-            for r in 0..R {
-                let mut sum = acc[0][r];
-                for a in acc.iter().skip(1) {
-                    sum = _mm256_add_ps(sum, a[r]);
+            // Tree sum of the accumulator sets (depth log2 S).
+            let mut width = S;
+            while width > 1 {
+                let half = width / 2;
+                for s in 0..half {
+                    for r in 0..R {
+                        acc[s][r] = _mm256_add_ps(acc[s][r], acc[s + half][r]);
+                    }
                 }
-                let bias = _mm256_loadu_ps(l.b.as_ptr().add(off + 8 * r));
-                _mm256_storeu_ps(y.add(off + 8 * r), _mm256_add_ps(sum, bias));
+                if width % 2 == 1 {
+                    for r in 0..R {
+                        acc[0][r] = _mm256_add_ps(acc[0][r], acc[width - 1][r]);
+                    }
+                }
+                width = half;
+            }
+            for r in 0..R {
+                _mm256_storeu_ps(y.add(8 * r), act8(act, acc[0][r]));
             }
         }
     }
@@ -454,33 +538,39 @@ mod avx2 {
         _mm256_blendv_ps(s, _mm256_max_ps(_mm256_setzero_ps(), x), big)
     }
 
+    /// `act` on 8 lanes (`None`: unchanged).
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn activate(act: Activation, y: *mut f32, n: usize) {
+    #[inline]
+    pub(super) fn act8(act: Option<Activation>, x: __m256) -> __m256 {
         let one = _mm256_set1_ps(1.0);
         let sign = _mm256_set1_ps(-0.0);
+        match act {
+            None | Some(Activation::Identity) => x,
+            Some(Activation::Swish) => swish8(x),
+            Some(Activation::Softsign) => {
+                _mm256_div_ps(x, _mm256_add_ps(one, _mm256_andnot_ps(sign, x)))
+            }
+            Some(Activation::Tanh) => {
+                let ax = _mm256_andnot_ps(sign, x);
+                let ax = _mm256_min_ps(_mm256_set1_ps(-EXP_MIN / 2.0), ax);
+                let t = exp_scaled8(ax, -2.0);
+                let r = _mm256_div_ps(_mm256_sub_ps(one, t), _mm256_add_ps(one, t));
+                _mm256_or_ps(r, _mm256_and_ps(x, sign))
+            }
+            // max(0, x) returns x when x is NaN: NaN propagates as in torch.
+            Some(Activation::Relu) => _mm256_max_ps(_mm256_setzero_ps(), x),
+        }
+    }
+
+    /// `act` in place on `n` values (`n` a multiple of 8).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn activate(act: Activation, y: *mut f32, n: usize) {
         let mut i = 0;
         // SAFETY: n is a multiple of 8 and y holds n values.
         unsafe {
             while i < n {
                 let p = y.add(i);
-                let x = _mm256_loadu_ps(p);
-                let v = match act {
-                    Activation::Swish => swish8(x),
-                    Activation::Softsign => {
-                        _mm256_div_ps(x, _mm256_add_ps(one, _mm256_andnot_ps(sign, x)))
-                    }
-                    Activation::Tanh => {
-                        let ax = _mm256_andnot_ps(sign, x);
-                        let ax = _mm256_min_ps(_mm256_set1_ps(-EXP_MIN / 2.0), ax);
-                        let t = exp_scaled8(ax, -2.0);
-                        let r = _mm256_div_ps(_mm256_sub_ps(one, t), _mm256_add_ps(one, t));
-                        _mm256_or_ps(r, _mm256_and_ps(x, sign))
-                    }
-                    // max(0, x) returns x when x is NaN: NaN propagates as in torch.
-                    Activation::Relu => _mm256_max_ps(_mm256_setzero_ps(), x),
-                    Activation::Identity => x,
-                };
-                _mm256_storeu_ps(p, v);
+                _mm256_storeu_ps(p, act8(Some(act), _mm256_loadu_ps(p)));
                 i += 8;
             }
         }
@@ -508,15 +598,15 @@ mod avx512 {
             assert!(src.len() >= l.in_pad && dst.len() >= l.out_pad);
             // SAFETY: lengths checked above; weights sized by `Layer::from_torch`.
             unsafe {
+                // Hidden layers apply the activation on registers before the store.
+                let hidden = (i < last).then_some(act);
                 match l.kind {
-                    Kind::Cols => cols(l, src.as_ptr(), dst.as_mut_ptr()),
-                    Kind::Dot => avx2::dot(l, src.as_ptr(), dst.as_mut_ptr()),
-                }
-                if i < last {
-                    if act == Activation::Swish {
-                        swish(dst.as_mut_ptr(), l.out_pad);
-                    } else {
-                        avx2::activate(act, dst.as_mut_ptr(), l.out_pad);
+                    Kind::Cols => cols(l, src.as_ptr(), dst.as_mut_ptr(), hidden),
+                    Kind::Dot => {
+                        avx2::dot(l, src.as_ptr(), dst.as_mut_ptr());
+                        if i < last {
+                            avx2::activate(act, dst.as_mut_ptr(), l.out_pad);
+                        }
                     }
                 }
             }
@@ -526,38 +616,36 @@ mod avx512 {
     }
 
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn cols(l: &Layer, x: *const f32, y: *mut f32) {
-        // 16-wide chunks, then an 8-wide remainder with AVX2.
-        let chunks16 = l.out_pad / 16;
-        let all = (0, l.in_dim);
-        let mut c = 0;
-        // SAFETY: tiles stay inside `out_pad`; x holds `in_dim` values and every span lies
-        // inside `0..in_dim`.
+    unsafe fn cols(l: &Layer, x: *const f32, y: *mut f32, act: Option<Activation>) {
+        // SAFETY: tiles and chunks stay inside `out_pad`; x holds `in_dim` values and every
+        // span lies inside `0..in_dim`.
         unsafe {
             if l.sparse {
-                while c < chunks16 {
-                    tile::<1, 4>(l, c, x, y, l.span(2 * c, 2));
-                    c += 1;
+                // Compact blocks are 8 wide: one AVX2 chunk each.
+                for c in 0..l.out_pad / 8 {
+                    avx2::chunk(l, c, x, y, act);
                 }
-            } else {
-                while c + 2 <= chunks16 {
-                    tile::<2, 4>(l, c, x, y, all);
-                    c += 2;
-                }
-                if c < chunks16 {
-                    tile::<1, 4>(l, c, x, y, all);
-                    c += 1;
-                }
+                return;
+            }
+            // 16-wide chunks, then an 8-wide remainder with AVX2.
+            let chunks16 = l.out_pad / 16;
+            let mut c = 0;
+            while c + 2 <= chunks16 {
+                tile::<2, 4>(l, c, x, y, act);
+                c += 2;
+            }
+            if c < chunks16 {
+                tile::<1, 4>(l, c, x, y, act);
+                c += 1;
             }
             if c * 16 < l.out_pad {
-                let span = if l.sparse { l.spans[2 * c] } else { all };
-                avx2::tile::<1, 4>(l, c * 2, x, y, span);
+                avx2::tile::<1, 4>(l, c * 2, x, y, act);
             }
         }
     }
 
-    /// `R` chunks of 16 outputs starting at 16-chunk `c`, `S` accumulator sets over the inputs
-    /// `[lo, hi)` of `span` (all weights of these outputs outside it are zero).
+    /// `R` chunks of 16 outputs of a dense layer starting at 16-chunk `c`, `S` accumulator
+    /// sets over all its inputs, then `act`.
     #[target_feature(enable = "avx512f,avx2,fma")]
     #[inline]
     #[allow(clippy::needless_range_loop)] // fixed-size register tiles, indexed on purpose
@@ -566,17 +654,20 @@ mod avx512 {
         c: usize,
         x: *const f32,
         y: *mut f32,
-        span: (usize, usize),
+        act: Option<Activation>,
     ) {
         let ld = l.out_pad;
-        let (lo, n) = span;
+        let n = l.in_dim;
         let w = l.w.as_ptr();
         let off = c * 16;
-        // SAFETY: lo <= j < hi <= in_dim, off + 16R <= out_pad: inside `w` (in_dim * out_pad)
-        // and `y`/`b`.
+        // SAFETY: j < in_dim, off + 16R <= out_pad: inside `w` (in_dim * out_pad) and `y`/`b`.
         unsafe {
+            // The bias starts the first accumulator set (one add less on the critical path).
             let mut acc = [[_mm512_setzero_ps(); R]; S];
-            let mut j = lo;
+            for r in 0..R {
+                acc[0][r] = _mm512_loadu_ps(l.b.as_ptr().add(off + 16 * r));
+            }
+            let mut j = 0;
             while j + S <= n {
                 for s in 0..S {
                     let xs = _mm512_set1_ps(*x.add(j + s));
@@ -596,14 +687,24 @@ mod avx512 {
                 }
                 j += 1;
             }
-            for r in 0..R {
-                // Pairwise sum of the accumulator sets.
-                let mut sum = acc[0][r];
-                for a in acc.iter().skip(1) {
-                    sum = _mm512_add_ps(sum, a[r]);
+            // Tree sum of the accumulator sets (depth log2 S).
+            let mut width = S;
+            while width > 1 {
+                let half = width / 2;
+                for s in 0..half {
+                    for r in 0..R {
+                        acc[s][r] = _mm512_add_ps(acc[s][r], acc[s + half][r]);
+                    }
                 }
-                let bias = _mm512_loadu_ps(l.b.as_ptr().add(off + 16 * r));
-                _mm512_storeu_ps(y.add(off + 16 * r), _mm512_add_ps(sum, bias));
+                if width % 2 == 1 {
+                    for r in 0..R {
+                        acc[0][r] = _mm512_add_ps(acc[0][r], acc[width - 1][r]);
+                    }
+                }
+                width = half;
+            }
+            for r in 0..R {
+                _mm512_storeu_ps(y.add(off + 16 * r), act16(act, acc[0][r]));
             }
         }
     }
@@ -632,7 +733,29 @@ mod avx512 {
         _mm512_mask_blend_ps(big, s, _mm512_max_ps(_mm512_setzero_ps(), x))
     }
 
-    /// Swish in place on `n` values (`n` a multiple of 8).
+    /// `act` on 16 lanes (`None`: unchanged); swish, ReLU and identity 16 wide, the others as
+    /// two 8-lane halves.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    fn act16(act: Option<Activation>, x: __m512) -> __m512 {
+        match act {
+            None | Some(Activation::Identity) => x,
+            Some(Activation::Swish) => swish16(x),
+            // max(0, x) returns x when x is NaN: NaN propagates as in torch.
+            Some(Activation::Relu) => _mm512_max_ps(_mm512_setzero_ps(), x),
+            Some(other) => {
+                let lo = avx2::act8(Some(other), _mm512_castps512_ps256(x));
+                let hi = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(x)));
+                let hi = avx2::act8(Some(other), hi);
+                let v = _mm512_castpd256_pd512(_mm256_castps_pd(lo));
+                _mm512_castpd_ps(_mm512_insertf64x4::<1>(v, _mm256_castps_pd(hi)))
+            }
+        }
+    }
+
+    /// Swish in place on `n` values (`n` a multiple of 8): the activation pass the layers fuse,
+    /// for the error-bound tests.
+    #[cfg(test)]
     #[target_feature(enable = "avx512f,avx2,fma")]
     pub(super) unsafe fn swish(y: *mut f32, n: usize) {
         let mut i = 0;
@@ -776,7 +899,12 @@ mod tests {
             layers[1].spans,
             vec![(0, 8), (8, 16), (16, 24), (24, 32), (32, 34)]
         );
-        assert_eq!(layers[1].span(0, 2), (0, 16));
+        assert_eq!(layers[1].starts, vec![0, 64, 128, 192, 256]);
+        assert_eq!(
+            layers[1].w.len(),
+            4 * 64 + 2 * 8,
+            "compact: the blocks only"
+        );
         let x: Vec<f32> = (0..40).map(|k| (k as f32 * 0.37).sin() * 2.0).collect();
         // f64 reference over every weight, zeros included.
         let mut a: Vec<f64> = x.iter().map(|v| *v as f64).collect();

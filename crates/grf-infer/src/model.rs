@@ -105,7 +105,16 @@ impl BridgeNet {
     pub fn run(&mut self) -> f32 {
         if let Some(m) = self.stance_min {
             let input = self.mlp.input();
-            if input.iter().any(|&v| v < m) {
+            // The window's lowest value, 8 lanes at a time (vectorised, no early exit: the
+            // gate is checked every tick, and a data-dependent loop exit costs more than 40
+            // comparisons). NaN is not the minimum, as with `v < m` per value.
+            let mut lanes = [f32::INFINITY; 8];
+            for chunk in input.chunks(8) {
+                for (l, v) in lanes.iter_mut().zip(chunk) {
+                    *l = l.min(*v);
+                }
+            }
+            if lanes.iter().fold(f32::INFINITY, |a, &v| a.min(v)) < m {
                 return input[input.len() - 1];
             }
         }

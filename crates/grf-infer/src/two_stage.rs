@@ -243,9 +243,14 @@ impl BridgeNet {
                     seeded = true;
                 }
                 last = v;
-                let input = self.mlp.input_mut();
-                for (k, d) in input.iter_mut().enumerate() {
-                    *d = ring.ago((f.count - 1 - k) * f.step);
+                let window = ring.recent(f.span() + 1);
+                for (d, v) in self
+                    .mlp
+                    .input_mut()
+                    .iter_mut()
+                    .zip(window.iter().step_by(f.step.max(1)))
+                {
+                    *d = *v;
                 }
                 let out = self.run() as f64;
                 if out.is_finite() { out } else { f64::NAN }
@@ -284,9 +289,14 @@ impl GrfEstimator for TwoStageEstimator {
         self.last_y = y;
         let bridged = match &mut self.bridge {
             Some(b) => {
-                let (count, step) = (b.features.count, b.features.step);
-                for (k, d) in b.mlp.input_mut().iter_mut().enumerate() {
-                    *d = self.yhist.ago((count - 1 - k) * step);
+                let window = self.yhist.recent(b.features.span() + 1);
+                for (d, v) in b
+                    .mlp
+                    .input_mut()
+                    .iter_mut()
+                    .zip(window.iter().step_by(b.features.step.max(1)))
+                {
+                    *d = *v;
                 }
                 let b = b.run();
                 if !b.is_finite() {

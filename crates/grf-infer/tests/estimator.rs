@@ -97,6 +97,8 @@ fn every_activation_and_odd_widths_match_reference() {
             vec![14, 3, 1],
             vec![14, 37, 9, 16, 1],
             vec![14, 64, 64, 1],
+            // a one-wide hidden layer: a dot product followed by the activation
+            vec![14, 1, 5, 1],
         ] {
             let ts = stage("stage1", &sizes, 7);
             let m = meta(&[
