@@ -1,11 +1,14 @@
-//! Dense-layer kernels: a portable form and an AVX2+FMA form chosen once at load time.
+//! Dense-layer kernels: a portable form, an AVX2+FMA form and an AVX-512F form, chosen once at
+//! load time.
 //!
 //! Layout (fixed at load): a layer with `out >= 2` outputs is stored column-major with the
 //! output dimension padded to a multiple of 8 (`w[j * out_pad + o]`), so one input broadcast
 //! times one contiguous column updates 8 outputs per FMA; several input columns are accumulated
 //! in independent registers to hide FMA latency. A layer with one output is a dot product over
 //! the input padded to a multiple of 8. Padding weights and biases are zero, so padded
-//! activations stay zero (every activation maps 0 to 0).
+//! activations stay zero (every activation maps 0 to 0). The accumulators start at the bias, and
+//! a hidden layer's activation is applied on the registers before the one store of its outputs
+//! (no separate pass over memory between layers).
 //!
 //! Block structure (found at load): for each chunk of 8 outputs the layer keeps the range of
 //! inputs holding its nonzero weights. When those ranges cover at most half of the weights (the
@@ -13,8 +16,9 @@
 //! is stored compact, chunk after chunk (each chunk's rows of 8 weights over its own range
 //! only), and each chunk sums over its range; the zeros it skips add nothing to the dense sum.
 //! Compact storage matters beyond the multiply-adds saved: the two stages run back to back every
-//! tick, and a dense 4-member bridge (34 KB) next to stage 1 (35 KB) overflows a 48 KB L1 data
-//! cache, so every tick reloaded weights from L2 (about 250 ns of the update, measured here).
+//! tick, and a dense 4-member bridge (34 KB) next to stage 1 (32 KB) overflows a 48 KB L1 data
+//! cache, so every update reloaded weights from L2 (about 250 ns of a 900 ns update, measured on
+//! a 2-core AVX-512 machine); compact, that bridge takes 12 KB.
 
 use crate::act::Activation;
 
