@@ -37,6 +37,30 @@ def test_tiny_table4_local(tmp_path: Path) -> None:
     rows = list(csv.DictReader((tmp_path / "table4.csv").open()))
     assert {r["activation"] for r in rows} == {"swish", "softsign"}
     assert all(float(r["time_us"]) > 0 and float(r["rmse_n"]) > 0 for r in rows)
+    # every model is timed again after the sweep, one at a time
+    assert all("rounds over the models" in r["timing"] for r in rows)
+
+    # --retime: the same rows timed again from the saved models, no training; the wall-time
+    # line of the sweep is kept; a model that is gone keeps its time and says where it came from
+    (tmp_path / "table4-softsign-3x8.safetensors").unlink()
+    assert cli.main(["sweep", "table4", "--retime", "--out", str(tmp_path)]) == 0
+    again = {r["activation"]: r for r in csv.DictReader((tmp_path / "table4.csv").open())}
+    before = {r["activation"]: r for r in rows}
+    assert again["swish"]["rmse_n"] == before["swish"]["rmse_n"]
+    assert float(again["swish"]["time_us"]) > 0
+    assert "rounds over the models" in again["swish"]["timing"]
+    assert again["softsign"]["time_us"] == before["softsign"]["time_us"]
+    assert "in the trial" in again["softsign"]["timing"]
+    md = (tmp_path / "table4.md").read_text()
+    assert "Sweep wall time" in md and "| swish | 3 | 8 |" in md
+
+
+def test_retime_needs_a_table4_sweep(tmp_path: Path) -> None:
+    assert cli.main(["sweep", "table4", "--retime", "--out", str(tmp_path)]) != 0
+    assert cli.main(["sweep", "table5", "--retime", "--out", str(tmp_path)]) != 0
+    (tmp_path / "table4.csv").write_text("activation,layers\nswish,three\n")
+    assert cli.main(["sweep", "table4", "--retime", "--out", str(tmp_path)]) != 0
+    assert (tmp_path / "table4.csv").read_text() == "activation,layers\nswish,three\n"
 
 
 def test_table4_init_reaches_the_trials() -> None:

@@ -10,6 +10,11 @@ Trials are independent function calls (:func:`run_trial`): on local processes by
 (``concurrent.futures.ProcessPoolExecutor``), or as Ray tasks with ``--engine ray`` (a running
 cluster with ``--address``, else a local Ray instance). Results: ``DIR/<table>.csv`` and
 ``DIR/<table>.md`` with the paper's figures alongside.
+
+Table 4's time column: each trial times its model, but next to the other workers' training, so
+once all trials are done every model file this machine can read is timed again, one at a time
+(:func:`retime`). ``sweep table4 --retime --out DIR`` does only that for a sweep already in
+``DIR``: after an engine change, the times follow without training the 18 models again.
 """
 
 from __future__ import annotations
@@ -72,6 +77,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="short budgets on the full grid")
     parser.add_argument("--tiny", action="store_true",
                         help="two trials with tiny budgets (tests)")
+    parser.add_argument("--retime", action="store_true",
+                        help="table4: time the models of the sweep already in --out again, one "
+                        "at a time, and rewrite its tables; no training")
     parser.add_argument("--json", action="store_true", help="print the result rows as JSON")
 
 
@@ -137,7 +145,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=3e-3,
                           batch=64, adaptive=True, seed=0)
         hist = fit(model, xtr, ytr, xva, yva, cfg, progress=False)
-        path = out / f"table4-{act}-{layers}x{nodes}.safetensors"
+        path = table4_model(out, act, layers, nodes)
         weights.save_model(path, stage1=to_format(model), info={"sweep": spec}, force=True)
         est, eng = engine.stage1_rows(path, arrays["x_va"])
         rmse = float(np.sqrt(np.mean((est - arrays["y_va"]) ** 2)))
@@ -176,6 +184,65 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
     return {"count": count, "interval_ms": interval, "mse": s["mse"], "r2": s["r2"],
             "rmse_n": s["rmse"], "n": s["n"], "train_s": secs,
             "wall_s": time.perf_counter() - t0, "model": str(path)}
+
+
+# Rounds of timing over all Table 4 models when re-timing (each model takes its median).
+RETIME_RUNS = 7
+
+
+def table4_model(out: Path, activation: str, layers: int, nodes: int) -> Path:
+    """Where a Table 4 trial saves its model."""
+    return out / f"table4-{activation}-{layers}x{nodes}.safetensors"
+
+
+def retime(rows: list[dict], out: Path) -> list[dict]:
+    """Time each Table 4 row's model again (``engine.time_estimate``): ``RETIME_RUNS`` rounds
+    over all models, one model at a time, each row taking the median of its rounds (a slow
+    spell of a shared machine then touches every model a little, not one model entirely).
+    Rows whose model file is not on this machine (a Ray cluster without a shared disk) keep the
+    time their trial measured."""
+    from grf_train import engine
+
+    paths = [table4_model(out, r["activation"], int(r["layers"]), int(r["nodes"])) for r in rows]
+    here = [k for k, p in enumerate(paths) if p.is_file()]
+    times: dict[int, list[float]] = {k: [] for k in here}
+    how = ""
+    with tqdm(total=RETIME_RUNS * len(here), desc="time", unit="run") as bar:
+        for _ in range(RETIME_RUNS):
+            for k in here:
+                ns, how = engine.time_estimate(paths[k])
+                times[k].append(ns)
+                bar.update(1)
+    for k, r in enumerate(rows):
+        if k in times:
+            r["time_us"] = float(np.median(times[k])) / 1000.0
+            r["timing"] = f"{how}, median of {RETIME_RUNS} rounds over the models, after the sweep"
+        elif "in the trial" not in r["timing"]:
+            r["timing"] = f"{r['timing']} (in the trial, next to other training)"
+    return rows
+
+
+def read_table4(out: Path) -> tuple[list[dict], str]:
+    """The rows of ``DIR/table4.csv`` (numbers parsed) and the wall-time line of its
+    ``table4.md`` (empty when missing)."""
+    path = out / "table4.csv"
+    if not path.is_file():
+        raise ValueError(f"sweep table4 --retime: {path} does not exist (run the sweep first)")
+    kinds = {"layers": int, "nodes": int, "epochs": int, "rmse_n": float, "time_us": float,
+             "train_s": float}
+    rows = []
+    with path.open(newline="") as f:
+        for k, raw in enumerate(csv.DictReader(f), start=2):
+            try:
+                rows.append({**raw, **{c: kind(raw[c]) for c, kind in kinds.items()}})
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ValueError(f"{path}, row {k}: not a table4 row ({exc})") from exc
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    md = out / "table4.md"
+    wall = [ln for ln in md.read_text().splitlines() if ln.startswith("Sweep wall time")] \
+        if md.is_file() else []
+    return rows, (wall[-1] + "\n") if wall else ""
 
 
 def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray], Path]:
@@ -333,18 +400,28 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep and write the tables."""
     out = Path(args.out)
-    cells = grid(args)  # a bad selection is refused before anything is read or written
-    out.mkdir(parents=True, exist_ok=True)
-    arrays, npz = prepare(args, out)
-    specs = [{**s, "out": str(out.resolve())} for s in cells]
-    t0 = time.perf_counter()
-    if args.engine == "ray":
-        rows = _run_ray(specs, arrays, args.address, args.workers)
+    if args.retime:
+        if args.table != "table4":
+            raise ValueError("--retime re-times Table 4's models; table5 has no time column")
+        rows, wall_line = read_table4(out)
+        csv_text, md = tables(args.table, retime(rows, out))
+        md += wall_line
+        wall = None
     else:
-        rows = _run_local(specs, npz, args.workers)
-    wall = time.perf_counter() - t0
-    csv_text, md = tables(args.table, rows)
-    md = f"{md}Sweep wall time {wall:.0f} s on engine {args.engine}.\n"
+        cells = grid(args)  # a bad selection is refused before anything is read or written
+        out.mkdir(parents=True, exist_ok=True)
+        arrays, npz = prepare(args, out)
+        specs = [{**s, "out": str(out.resolve())} for s in cells]
+        t0 = time.perf_counter()
+        if args.engine == "ray":
+            rows = _run_ray(specs, arrays, args.address, args.workers)
+        else:
+            rows = _run_local(specs, npz, args.workers)
+        wall = time.perf_counter() - t0
+        if args.table == "table4":
+            rows = retime(rows, out)
+        csv_text, md = tables(args.table, rows)
+        md = f"{md}Sweep wall time {wall:.0f} s on engine {args.engine}.\n"
     atomic_write_text(out / f"{args.table}.csv", csv_text)
     atomic_write_text(out / f"{args.table}.md", md)
     if args.json:
