@@ -133,6 +133,31 @@ impl Layer {
     }
 }
 
+/// Sum `S` accumulator sets into the first, as a tree (depth `log2 S` instead of `S - 1`, on
+/// the critical path of every layer). Inlined into the ISA kernels, which pass their vector add.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // pairs of register sets, indexed on purpose
+fn tree_sum<T: Copy, const R: usize, const S: usize>(
+    acc: &mut [[T; R]; S],
+    add: impl Fn(T, T) -> T,
+) {
+    let mut width = S;
+    while width > 1 {
+        let half = width / 2;
+        for s in 0..half {
+            for r in 0..R {
+                acc[s][r] = add(acc[s][r], acc[s + half][r]);
+            }
+        }
+        if width % 2 == 1 {
+            for r in 0..R {
+                acc[0][r] = add(acc[0][r], acc[width - 1][r]);
+            }
+        }
+        width = half;
+    }
+}
+
 /// Instruction set used by the forward pass.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Isa {
@@ -434,22 +459,7 @@ mod avx2 {
                 }
                 j += 1;
             }
-            // Tree sum of the accumulator sets (depth log2 S).
-            let mut width = S;
-            while width > 1 {
-                let half = width / 2;
-                for s in 0..half {
-                    for r in 0..R {
-                        acc[s][r] = _mm256_add_ps(acc[s][r], acc[s + half][r]);
-                    }
-                }
-                if width % 2 == 1 {
-                    for r in 0..R {
-                        acc[0][r] = _mm256_add_ps(acc[0][r], acc[width - 1][r]);
-                    }
-                }
-                width = half;
-            }
+            super::tree_sum(&mut acc, |a, b| _mm256_add_ps(a, b));
             for r in 0..R {
                 _mm256_storeu_ps(y.add(8 * r), act8(act, acc[0][r]));
             }
@@ -691,22 +701,7 @@ mod avx512 {
                 }
                 j += 1;
             }
-            // Tree sum of the accumulator sets (depth log2 S).
-            let mut width = S;
-            while width > 1 {
-                let half = width / 2;
-                for s in 0..half {
-                    for r in 0..R {
-                        acc[s][r] = _mm512_add_ps(acc[s][r], acc[s + half][r]);
-                    }
-                }
-                if width % 2 == 1 {
-                    for r in 0..R {
-                        acc[0][r] = _mm512_add_ps(acc[0][r], acc[width - 1][r]);
-                    }
-                }
-                width = half;
-            }
+            super::tree_sum(&mut acc, |a, b| _mm512_add_ps(a, b));
             for r in 0..R {
                 _mm512_storeu_ps(y.add(off + 16 * r), act16(act, acc[0][r]));
             }
