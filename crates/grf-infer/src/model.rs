@@ -105,9 +105,9 @@ impl BridgeNet {
     pub fn run(&mut self) -> f32 {
         if let Some(m) = self.stance_min {
             let input = self.mlp.input();
-            // The window's lowest value, 8 lanes at a time (vectorised, no early exit: the
-            // gate is checked every tick, and a data-dependent loop exit costs more than 40
-            // comparisons). NaN is not the minimum, as with `v < m` per value.
+            // The window's lowest value, 8 lanes at a time: vectorisable and without a
+            // data-dependent exit (the early-exit loop was a visible share of the update's
+            // profile). NaN is never the minimum, as with `v < m` per value.
             let mut lanes = [f32::INFINITY; 8];
             for chunk in input.chunks(8) {
                 for (l, v) in lanes.iter_mut().zip(chunk) {
