@@ -105,16 +105,10 @@ impl BridgeNet {
     pub fn run(&mut self) -> f32 {
         if let Some(m) = self.stance_min {
             let input = self.mlp.input();
-            // The window's lowest value, 8 lanes at a time: vectorisable and without a
-            // data-dependent exit (the early-exit loop was a visible share of the update's
-            // profile). NaN is never the minimum, as with `v < m` per value.
-            let mut lanes = [f32::INFINITY; 8];
-            for chunk in input.chunks(8) {
-                for (l, v) in lanes.iter_mut().zip(chunk) {
-                    *l = l.min(*v);
-                }
-            }
-            if lanes.iter().fold(f32::INFINITY, |a, &v| a.min(v)) < m {
+            // The window's lowest value, without a data-dependent exit (the early-exit loop
+            // was a visible share of the update's profile). NaN is never the minimum, as with
+            // `v < m` per value.
+            if input.iter().fold(f32::INFINITY, |a, &v| a.min(v)) < m {
                 return input[input.len() - 1];
             }
         }

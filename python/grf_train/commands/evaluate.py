@@ -152,11 +152,14 @@ def away_from_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
     return clear_of(at, STOP_AFTER_MS, STOP_BEFORE_MS)
 
 
-def stance_rows(cols: dict[str, np.ndarray], robot_spec: str | None) -> np.ndarray:
+def stance_rows(cols: dict[str, np.ndarray], robot_spec: str | None,
+                away: np.ndarray | None = None) -> np.ndarray:
     """The rows scored (and trained on) as settled stance: :func:`settled_stance`, and with a
-    robot spec also :func:`away_from_stops`."""
+    robot spec also :func:`away_from_stops` (or ``away``, that mask computed already)."""
     rows = settled_stance(cols["contact"])
-    return rows & away_from_stops(cols, robot_spec) if robot_spec is not None else rows
+    if robot_spec is None:
+        return rows
+    return rows & (away if away is not None else away_from_stops(cols, robot_spec))
 
 
 #: The authors' RaiSim data collector (``collectData`` in their Estimation-GRF code) ends a run

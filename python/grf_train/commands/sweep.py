@@ -206,17 +206,18 @@ def retime(rows: list[dict], out: Path) -> list[dict]:
     paths = [table4_model(out, r["activation"], int(r["layers"]), int(r["nodes"])) for r in rows]
     here = [k for k, p in enumerate(paths) if p.is_file()]
     times: dict[int, list[float]] = {k: [] for k in here}
-    how = ""
+    hows: dict[int, str] = {}
     with tqdm(total=RETIME_RUNS * len(here), desc="time", unit="run") as bar:
         for _ in range(RETIME_RUNS):
             for k in here:
-                ns, how = engine.time_estimate(paths[k])
+                ns, hows[k] = engine.time_estimate(paths[k])
                 times[k].append(ns)
                 bar.update(1)
     for k, r in enumerate(rows):
         if k in times:
             r["time_us"] = float(np.median(times[k])) / 1000.0
-            r["timing"] = f"{how}, median of {RETIME_RUNS} rounds over the models, after the sweep"
+            r["timing"] = (f"{hows[k]}, median of {RETIME_RUNS} rounds over the models, "
+                           "after the sweep")
         elif "in the trial" not in r["timing"]:
             r["timing"] = f"{r['timing']} (in the trial, next to other training)"
     return rows

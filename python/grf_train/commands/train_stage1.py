@@ -197,7 +197,7 @@ def gather(args: argparse.Namespace
     ``evaluate.away_from_stops``; all False without ``--robot``), and per row the run id in
     its own source (``source_run``; -1 without run ids) and the source's index
     (``source``)."""
-    from grf_train.commands.evaluate import away_from_stops, collector_rows, settled_stance
+    from grf_train.commands.evaluate import away_from_stops, collector_rows, stance_rows
 
     xs, ys, rs, ss, fs, cs, ps, rids, srcs = [], [], [], [], [], [], [], [], []
     sources: list[dict] = []
@@ -216,10 +216,9 @@ def gather(args: argparse.Namespace
         _, r = np.unique(r, return_inverse=True)
         xs.append(x)
         ys.append(y)
-        stop = (~away_from_stops(cols, args.robot)[rows] if args.robot is not None
-                else np.zeros(len(rows), dtype=bool))
-        # settled stance as evaluate.stance_rows, with the stop rows computed once
-        ss.append(settled_stance(cols["contact"])[rows] & ~stop if "contact" in cols
+        away = away_from_stops(cols, args.robot) if args.robot is not None else None
+        stop = ~away[rows] if away is not None else np.zeros(len(rows), dtype=bool)
+        ss.append(stance_rows(cols, args.robot, away)[rows] if "contact" in cols
                   else np.ones(len(rows), dtype=bool))
         fs.append(cols["contact"][rows] < 0.5 if "contact" in cols
                   else np.zeros(len(rows), dtype=bool))
