@@ -40,14 +40,22 @@ ensemble (a member each of 20 x 20, 50 x 5, 50 x 10 and 5 x 50, on their union w
 12-member 40 x 5 ensemble (validation 0.73) into 4 members did not beat 4 plain members
 (0.96 on the teacher's outputs, 0.75 on their mean with the targets, 0.78 plain). With the
 40 x 5 window, 45 epochs gave 0.83 / 1.10 (ensemble 0.67 / 0.95) and a learning rate of 5e-3
-0.97 / 1.08 (0.86 / 0.96): within the seed spread, not adopted.
+0.97 / 1.08 (0.86 / 0.96): within the seed spread, not adopted. A slow context, coarse taps
+``x(t - k D) - x(t)`` added to the 40 x 5 ms inputs (4-member ensembles of seeds 100-103 against
+the plain window, both scored on the rows a long window reaches): taps every 100 ms over 2 s
+validation 0.73 -> 0.57, test 1.02 -> 1.08; every 50 ms over 1 s 0.81 -> 0.75, 1.02 -> 1.08. The
+validation gain does not carry to the later test part, so it is not used (nor would the plain
+window format hold it without a window of 200-400 samples).
 
 Those comparisons were one ensemble each, and the seeds alone move a 4-member ensemble's
 validation MSE over 0.89-1.06 N^2 (four disjoint groups of seeds 100-115; :func:`seed_spread`
 measures the same on the test part), so differences below about 0.1 N^2 are not resolved.
 Weighting the training rows by recency (half-life of half the training span, against the
 drift that :func:`rest_drift` measures) lowered the validation MSE on three seed sets (mean
-0.95 -> 0.80 N^2) but not the test MSE (1.10 / 1.09 -> 1.07 / 1.16 on two), and is not used.
+0.95 -> 0.80 N^2) but not the test MSE (1.10 / 1.09 -> 1.07 / 1.16 on two), and is not used;
+nor is fitting only the skip line on the newest third of the training rows (gain 0.318 -> 0.281
+before the validation part, 0.315 -> 0.304 before the test part; seeds 100-103, validation
+0.82 -> 0.80, test 0.98 -> 0.98).
 Measured the same way later (two 4-member seed groups each, validation then test MSE; default
 0.80 / 1.06 and 1.10 / 1.15 N^2), none lowering both: 60 epochs (0.75 / 0.95, 1.19 / 1.19),
 averaging the predictions of the last 15 epochs (0.86 / 1.06, 1.09 / 1.13), a constant rate

@@ -132,3 +132,19 @@ def test_cli_help() -> None:
     res = subprocess.run(CLI + ["simulate", "--help"], capture_output=True, text=True,
                          cwd=ROOT, timeout=120)
     assert res.returncode == 0 and "--trajectory" in res.stdout and "--effect" in res.stdout
+
+
+def test_summary_names_the_runs_that_reach_a_joint_stop() -> None:
+    from grf_train.commands.simulate import stop_note, stop_summary
+
+    knee_lo = -np.radians(160.0)  # the authors' knee limit
+    n = 10
+    cols = {"q1": np.full(2 * n, 1.0), "q2": np.full(2 * n, -2.0),
+            "run": np.repeat([0.0, 1.0], n)}
+    assert stop_summary(cols, "authors") == {"stop_rows": 0, "runs_at_stop": []}
+    cols["q2"][n + 3:n + 6] = knee_lo + 0.01  # run 1 rests on the knee stop for 3 rows
+    cols["q2"][2] = knee_lo + 0.05  # near, but not within 0.02 rad
+    s = stop_summary(cols, "authors")
+    assert s == {"stop_rows": 3, "runs_at_stop": [1]}
+    note = stop_note({**s, "runs": 2})
+    assert note.startswith("note: 1 of 2 runs reach a joint stop (runs 1; 3 rows")

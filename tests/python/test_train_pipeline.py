@@ -70,6 +70,7 @@ def test_bridge_train_then_evaluate(tmp_path: Path, capsys: pytest.CaptureFixtur
     naive = m["contiguous"]["naive_test"]["mse"]
     assert m["contiguous"]["test"]["mse"] < naive  # the bridge beats the raw stage-1 estimate
     assert m["final"]["architecture"].startswith("40-18x6-1")  # 2 x 8 + the linear skip's 2
+    assert m["paper_mse"] == 0.9949
     capsys.readouterr()
     rc = cli.main(["evaluate", "--model", str(out / "bridge.safetensors"), "--data", str(part),
                    "--json"])
@@ -113,6 +114,7 @@ def test_bridge_from_measured_log_with_stage1_model(tmp_path: Path) -> None:
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["rows"] == 12_000 and m["contiguous"]["test"]["n"] > 0
+    assert m["paper_mse"] is None  # the paper's figure is for its own Sim2Real data only
     assert weights.load_model(out / "bridge.safetensors")["bridge_features"]["count"] == 5
     rc = cli.main(["train-bridge", "--data", str(log), "--out", str(tmp_path / "c")])
     assert rc == 1  # a measured log needs --stage1

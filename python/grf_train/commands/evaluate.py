@@ -139,20 +139,26 @@ STOP_MARGIN_RAD = 0.02
 STOP_BEFORE_MS, STOP_AFTER_MS = 5, 40
 
 
-def away_from_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
-    """Rows with no joint at its stop (within ``STOP_MARGIN_RAD`` of a joint limit of
-    ``robot_spec``) from ``STOP_BEFORE_MS`` ahead to ``STOP_AFTER_MS`` back (1 kHz rows).
-
-    A stop's reaction torque is never in the logged motor torques, so no estimator that reads
-    them can know the GRF there (on the authors' robot a crouch onto the knee stop makes
-    100-300 N spikes); these rows are scored apart, like landings."""
+def at_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
+    """Rows with a joint at its stop: within ``STOP_MARGIN_RAD`` of a joint limit of
+    ``robot_spec``."""
     from grf_train.closeloop.robot import load_params
 
     p = load_params(robot_spec)
     at = np.zeros(len(cols["q1"]), dtype=bool)
     for q, (lo, hi) in (("q1", p.hip_limits), ("q2", p.knee_limits)):
         at |= (cols[q] <= lo + STOP_MARGIN_RAD) | (cols[q] >= hi - STOP_MARGIN_RAD)
-    return clear_of(at, STOP_AFTER_MS, STOP_BEFORE_MS)
+    return at
+
+
+def away_from_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
+    """Rows with no joint at its stop (:func:`at_stops`) from ``STOP_BEFORE_MS`` ahead to
+    ``STOP_AFTER_MS`` back (1 kHz rows).
+
+    A stop's reaction torque is never in the logged motor torques, so no estimator that reads
+    them can know the GRF there (on the authors' robot a crouch onto the knee stop makes
+    100-300 N spikes); these rows are scored apart, like landings."""
+    return clear_of(at_stops(cols, robot_spec), STOP_AFTER_MS, STOP_BEFORE_MS)
 
 
 def stance_rows(cols: dict[str, np.ndarray], robot_spec: str | None,

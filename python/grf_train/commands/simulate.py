@@ -110,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
         "trajectory": args.trajectory,
         "seed": args.seed,
         "effects": effects,
+        **stop_summary(cols, args.robot),
     }
     if args.json:
         print(json.dumps(summary))
@@ -118,4 +119,28 @@ def run(args: argparse.Namespace) -> int:
               f"GRF {summary['grf_min']:.2f}..{summary['grf_max']:.2f} N "
               f"(mean {summary['grf_mean']:.2f} N, flight {100 * summary['flight_fraction']:.1f} %), "
               f"simulated in {sim_s:.2f} s, total {total_s:.2f} s")
+        if summary["runs_at_stop"]:
+            print(stop_note(summary))
     return 0
+
+
+def stop_summary(cols: dict[str, np.ndarray], robot_spec: str) -> dict:
+    """The rows and runs where a joint reaches its stop (``evaluate.at_stops``): ``stop_rows``
+    (count) and ``runs_at_stop`` (run ids)."""
+    from grf_train.commands.evaluate import at_stops
+
+    at = at_stops(cols, robot_spec)
+    return {"stop_rows": int(at.sum()),
+            "runs_at_stop": [int(r) for r in np.unique(cols["run"][at])]}
+
+
+def stop_note(summary: dict) -> str:
+    """One line telling the user that some rows carry a force no torque-based estimator sees."""
+    from grf_train.commands.evaluate import STOP_MARGIN_RAD
+
+    runs = summary["runs_at_stop"]
+    shown = ", ".join(map(str, runs[:8])) + (", ..." if len(runs) > 8 else "")
+    return (f"note: {len(runs)} of {summary['runs']} runs reach a joint stop (runs {shown}; "
+            f"{summary['stop_rows']} rows within {STOP_MARGIN_RAD} rad of a limit): the stop's "
+            "reaction torque is in no motor torque, so no torque-based estimator sees the GRF "
+            "there; evaluate --robot scores those rows apart")

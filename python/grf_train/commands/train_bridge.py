@@ -121,7 +121,8 @@ def recipe_from_args(args: argparse.Namespace) -> BridgeRecipe:
 
 
 def load_series(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
-    """(stage-1 series, measured GRF, run ids, engine) from ``--data``."""
+    """(stage-1 series, measured GRF, run ids, engine) from ``--data``; the engine is ``"given"``
+    for the paper's Sim2Real CSV, whose stage-1 column comes with the data."""
     path = Path(args.data)
     kind = detect_kind(path)
     if kind == "sim2real":
@@ -181,8 +182,11 @@ def run(args: argparse.Namespace) -> int:
     phases = 2 + (0 if args.no_random else 1)
     bar = tqdm(total=phases * max(1, recipe.ensemble), desc="bridge", unit="model",
                disable=args.json and not sys.stderr.isatty())
+    # The paper's figure belongs to its Sim2Real data; a measured log of another robot is not
+    # compared with it.
+    paper = engine == "given"
     metrics: dict = {"data": str(args.data), "rows": n, "stage1_engine": engine,
-                     "recipe": recipe.to_dict(), "paper_mse": PAPER_MSE,
+                     "recipe": recipe.to_dict(), "paper_mse": PAPER_MSE if paper else None,
                      "cuts": {"train_start": h0, "val_start": c1, "test_start": c2},
                      "stance_gate": {"setting": gate_setting, "n": recipe.stance_min}}
     # 1. contiguous split: train | (validation for early stopping) | test
@@ -232,10 +236,10 @@ def run(args: argparse.Namespace) -> int:
         info=info, force=True)
     # plot: the contiguous-split model on its test part, the naive estimate for reference
     t = rte / 1000.0
+    title = (f"Sim2Real bridge on the contiguous held-out part: MSE {s_te['mse']:.3f} N^2, "
+             f"R^2 {s_te['r2']:.3f}" + (f" (paper {PAPER_MSE})" if paper else ""))
     plot = estimate_vs_measured(
-        out / "bridge.png", t, tte, {"stage 1 (naive)": wte[:, -1], "bridge": p_te},
-        f"Sim2Real bridge on the contiguous held-out part: MSE {s_te['mse']:.3f} N^2, "
-        f"R^2 {s_te['r2']:.3f} (paper {PAPER_MSE})")
+        out / "bridge.png", t, tte, {"stage 1 (naive)": wte[:, -1], "bridge": p_te}, title)
     metrics["model"] = str(model_path)
     metrics["plot"] = plot
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
@@ -245,8 +249,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"contiguous test: {fmt(s_te)}  (naive {fmt(metrics['contiguous']['naive_test'])})")
         if "random" in metrics:
             print(f"random test:     {fmt(metrics['random']['test'])}")
-        print(f"paper {PAPER_MSE} (20 x 20 ms, split not stated; an MSE in N^2 as the issue "
-              f"reads it, an RMSE in N in the paper's abstract)")
+        if paper:
+            print(f"paper {PAPER_MSE} (20 x 20 ms, split not stated; an MSE in N^2 as the issue "
+                  f"reads it, an RMSE in N in the paper's abstract)")
         print(f"wrote {model_path} ({describe(m_f)}), {out / 'metrics.json'}, {plot}")
     return 0
 
