@@ -5,7 +5,8 @@ The robot (``--robot default|seed|authors|FILE.toml``) follows a named trajector
 name=value`` (repeatable) adds physical or sensing effects on top of the robot's own. The log
 has exactly ``--samples`` rows in the measured-log format (``t,q1,q2,dq1,dq2,tau1,tau2,grf``
 then ``contact,grf_x,z_base,run,h_d,grf_true``); the file format follows the extension of
-``--out`` (``.csv`` or ``.npz``). Same arguments, same bytes.
+``--out`` (``.csv`` or ``.npz``). Same arguments, same bytes. The summary names the runs in
+which a joint reaches its stop: no estimator that reads the motor torques can know the GRF there.
 """
 
 from __future__ import annotations
