@@ -148,3 +148,34 @@ def test_summary_names_the_runs_that_reach_a_joint_stop() -> None:
     assert s == {"stop_rows": 3, "runs_at_stop": [1]}
     note = stop_note({**s, "runs": 2})
     assert note.startswith("note: 1 of 2 runs reach a joint stop (runs 1; 3 rows")
+
+
+def _lowest_height(runs: list[dict]) -> float:
+    def low(t: dict) -> float:
+        if t["kind"] == "sequence":
+            return min(low(p) for p in t["parts"])
+        if t["kind"] == "sine":
+            return t["h0"] - abs(t["amplitude"])
+        if t["kind"] == "cubic":
+            return min(t["from"], t["to"])
+        return t["h"]
+    return min(low(t) for t in runs)
+
+
+def test_joint_margin_plans_the_motions_off_the_stops(tmp_path: Path) -> None:
+    authors = grf_rs.Robot.load("authors")
+    plain = grf_rs.trajectory_set(authors, "sine-grid", 400_000, 3)
+    assert grf_rs.trajectory_set(authors, "sine-grid", 400_000, 3, joint_margin=0.0) == plain
+    within = grf_rs.trajectory_set(authors, "sine-grid", 400_000, 3, joint_margin=0.17)
+    # Knee at most -(160 deg - 0.17 rad): both links 0.23 m, so h >= 0.46 cos(|q2| / 2).
+    h_min = 0.46 * np.cos((np.radians(160.0) - 0.17) / 2)
+    assert _lowest_height(plain) < h_min <= _lowest_height(within)
+    assert (grf_rs.simulation_plan(authors, "sine-grid", 400_000, 3, joint_margin=0.17)
+            == [r for r in grf_rs.simulation_plan(authors, within, 400_000, 3)])
+    with pytest.raises(ValueError, match="joint_margin"):
+        grf_rs.trajectory_set(authors, "sine-grid", 1000, 0, joint_margin=-0.1)
+    res = subprocess.run(CLI + ["simulate", "--robot", "authors", "--samples", "100",
+                                "--joint-margin", "4", "--out", str(tmp_path / "x.csv")],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert res.returncode != 0 and "joint_margin" in res.stderr and "no range" in res.stderr
+    assert not (tmp_path / "x.csv").exists()

@@ -1,6 +1,7 @@
 //! Bindings: sim (the rapier leg simulator).
 //!
-//! - `simulate(robot, trajectory, samples=None, seed=0, effects=None, runs=None)` ->
+//! - `simulate(robot, trajectory, samples=None, seed=0, effects=None, runs=None,
+//!   joint_margin=0.0)` ->
 //!   `{column: float64 array}` in the measured-log column order
 //!   (`t,q1,q2,dq1,dq2,tau1,tau2,grf,contact,grf_x,z_base,run,h_d,grf_true`). `trajectory` is a
 //!   set name (`sine-grid`, `random`, `cubic`, `mix`) or a list of trajectory dicts
@@ -9,14 +10,18 @@
 //!   "parts": [...]}`; SI units). `samples=None` takes every row of a list (required for a set
 //!   name). `effects` (dict) is applied on top of the robot's own. `runs=(start, stop)`
 //!   simulates only those planned runs (same rows as in the whole dataset; for progress bars).
+//!   `joint_margin` (rad) plans a set's motions for joints that stay that far off their stops
+//!   (`leg_sim::trajectory_set_within`); the simulated robot keeps its stops.
 //!   The GIL is released while simulating; the columns move into numpy without a copy.
 //! - `simulate_reference(robot, h_d, dh_d=None, seed=0, effects=None)` -> the same columns for
 //!   one run (run id 0, `t` from 0) that tracks the sampled hip-height reference `h_d` (m above
 //!   the foot centre, one value per control period; float64 array-like) with rate `dh_d` (m/s;
 //!   central differences of `h_d` when None), starting settled at `h_d[0]`. Same PD, plant and
 //!   sensors as `simulate`; GIL released.
-//! - `simulation_plan(robot, trajectory, samples=None, seed=0)` -> rows of each planned run.
-//! - `trajectory_set(robot, name, samples, seed=0)` -> the set's trajectories as dicts.
+//! - `simulation_plan(robot, trajectory, samples=None, seed=0, effects=None, joint_margin=0.0)`
+//!   -> rows of each planned run.
+//! - `trajectory_set(robot, name, samples, seed=0, joint_margin=0.0)` -> the set's trajectories
+//!   as dicts.
 
 use leg_model::{Robot, Trajectory};
 use leg_sim::{PlannedRun, SimError, SimOptions};
@@ -151,6 +156,7 @@ fn prepare(
     samples: Option<usize>,
     seed: u64,
     effects: Option<&Bound<'_, PyDict>>,
+    joint_margin: f64,
 ) -> PyResult<(Robot, Vec<Trajectory>, Vec<PlannedRun>)> {
     let mut r = robot.inner.clone();
     if let Some(e) = effects {
@@ -164,7 +170,7 @@ fn prepare(
                 "samples is required with the trajectory set `{name}`"
             ))
         })?;
-        leg_sim::trajectory_set(&r, &name, samples, seed).map_err(sim_err)?
+        leg_sim::trajectory_set_within(&r, &name, samples, seed, joint_margin).map_err(sim_err)?
     } else if let Ok(list) = trajectory.cast::<PyList>() {
         let mut out = Vec::with_capacity(list.len());
         for (i, t) in list.iter().enumerate() {
@@ -192,7 +198,8 @@ fn prepare(
 /// Simulate the leg under the 1 kHz PD controller and return the measured-log columns as a
 /// dict of float64 arrays (s, rad, rad/s, N m, N; see the module docs for the columns).
 #[pyfunction]
-#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, runs = None))]
+#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, runs = None, joint_margin = 0.0))]
+#[allow(clippy::too_many_arguments)] // the Python keyword arguments, one each
 fn simulate<'py>(
     py: Python<'py>,
     robot: &PyRobot,
@@ -201,8 +208,9 @@ fn simulate<'py>(
     seed: u64,
     effects: Option<&Bound<'py, PyDict>>,
     runs: Option<(usize, usize)>,
+    joint_margin: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (r, trajectories, plan) = prepare(robot, trajectory, samples, seed, effects)?;
+    let (r, trajectories, plan) = prepare(robot, trajectory, samples, seed, effects, joint_margin)?;
     let slice = match runs {
         None => &plan[..],
         Some((a, b)) if a <= b && b <= plan.len() => &plan[a..b],
@@ -269,30 +277,33 @@ fn simulate_reference<'py>(
 
 /// Rows of each run that `simulate` with the same arguments would produce, in order.
 #[pyfunction]
-#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None))]
+#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, joint_margin = 0.0))]
 fn simulation_plan(
     robot: &PyRobot,
     trajectory: &Bound<'_, PyAny>,
     samples: Option<usize>,
     seed: u64,
     effects: Option<&Bound<'_, PyDict>>,
+    joint_margin: f64,
 ) -> PyResult<Vec<usize>> {
-    let (_, _, plan) = prepare(robot, trajectory, samples, seed, effects)?;
+    let (_, _, plan) = prepare(robot, trajectory, samples, seed, effects, joint_margin)?;
     Ok(plan.iter().map(|p| p.rows).collect())
 }
 
 /// The named trajectory set (`sine-grid`, `random`, `cubic`, `mix`) sized for `samples` rows, as
-/// a list of trajectory dicts (SI units).
+/// a list of trajectory dicts (SI units), planned for joints `joint_margin` rad off their stops.
 #[pyfunction]
-#[pyo3(signature = (robot, name, samples, seed = 0))]
+#[pyo3(signature = (robot, name, samples, seed = 0, joint_margin = 0.0))]
 fn trajectory_set<'py>(
     py: Python<'py>,
     robot: &PyRobot,
     name: &str,
     samples: usize,
     seed: u64,
+    joint_margin: f64,
 ) -> PyResult<Bound<'py, PyList>> {
-    let set = leg_sim::trajectory_set(&robot.inner, name, samples, seed).map_err(sim_err)?;
+    let set = leg_sim::trajectory_set_within(&robot.inner, name, samples, seed, joint_margin)
+        .map_err(sim_err)?;
     let list = PyList::empty(py);
     for t in &set {
         list.append(trajectory_to_dict(py, t)?)?;

@@ -173,6 +173,37 @@ impl Robot {
         (h_min.max((l1 - l2).abs()), l1 + l2)
     }
 
+    /// The same robot with every joint's range shrunk by `margin` rad at both ends: the robot
+    /// to plan motions for when the commanded joints should stay `margin` off their stops
+    /// (under load the PD controller sags past its reference, and on the authors' robot a
+    /// sine commanded 2.6 degrees off the knee stop rests on it). Simulate with the robot
+    /// itself, whose stops stay where they are.
+    ///
+    /// Errors when `margin` is negative or not finite, or leaves a joint no range.
+    pub fn with_joint_margin(&self, margin: f64) -> Result<Robot, ModelError> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(invalid(
+                "joint_margin",
+                &format!("{margin} rad: must be a non-negative finite number"),
+            ));
+        }
+        let mut planned = self.clone();
+        for (name, joint) in [("hip", &mut planned.hip), ("knee", &mut planned.knee)] {
+            if joint.upper - joint.lower <= 2.0 * margin {
+                return Err(invalid(
+                    "joint_margin",
+                    &format!(
+                        "{margin} rad leaves the {name} no range ({} .. {} rad)",
+                        joint.lower, joint.upper
+                    ),
+                ));
+            }
+            joint.lower += margin;
+            joint.upper -= margin;
+        }
+        Ok(planned)
+    }
+
     /// The paper authors' RaiSim robot (`canine_leg_left.urdf`, An & Lee, PeerJ CS 2023) as
     /// built-in constants: base (`hip_1`) 0.7835 kg; thigh = `hip_2` (0.7835 kg) + `upper_leg`
     /// (0.221 kg) merged, centre of mass at the hip, pitch inertia 0.000940592 + 0.000990817

@@ -33,4 +33,4 @@ pub use run::{
     simulate_run,
 };
 pub use sensors::{Measured, Sensors};
-pub use sets::{SET_NAMES, trajectory_set};
+pub use sets::{SET_NAMES, trajectory_set, trajectory_set_within};

@@ -42,6 +42,26 @@ pub fn trajectory_set(
     samples: usize,
     seed: u64,
 ) -> Result<Vec<Trajectory>, SimError> {
+    trajectory_set_within(robot, name, samples, seed, 0.0)
+}
+
+/// [`trajectory_set`] planned for joints that stay `joint_margin` rad off their stops
+/// ([`Robot::with_joint_margin`]): heights the narrower ranges cannot reach are skipped or
+/// redrawn. A margin of 0 gives exactly [`trajectory_set`]'s runs.
+pub fn trajectory_set_within(
+    robot: &Robot,
+    name: &str,
+    samples: usize,
+    seed: u64,
+    joint_margin: f64,
+) -> Result<Vec<Trajectory>, SimError> {
+    let planned;
+    let robot = if joint_margin == 0.0 {
+        robot
+    } else {
+        planned = robot.with_joint_margin(joint_margin)?;
+        &planned
+    };
     let dt = robot.control_period;
     let samples = samples.max(1);
     let runs = match name {
@@ -137,5 +157,35 @@ mod tests {
             }
         }
         assert!(trajectory_set(&r, "spiral", 10, 0).is_err());
+    }
+
+    #[test]
+    fn a_joint_margin_keeps_the_commanded_heights_off_the_stops() {
+        let r = Robot::authors();
+        let margin = 10f64.to_radians();
+        let (lo, _) = r.height_range();
+        let (lo_planned, _) = r.with_joint_margin(margin).unwrap().height_range();
+        assert!(lo_planned > lo + 0.03, "{lo} -> {lo_planned}");
+        for name in SET_NAMES {
+            let plain = trajectory_set(&r, name, 400_000, 3).unwrap();
+            assert_eq!(
+                plain,
+                trajectory_set_within(&r, name, 400_000, 3, 0.0).unwrap()
+            );
+            let within = trajectory_set_within(&r, name, 400_000, 3, margin).unwrap();
+            let lowest = |runs: &[Trajectory]| {
+                runs.iter()
+                    .map(|t| t.height_bounds().0)
+                    .fold(f64::INFINITY, f64::min)
+            };
+            assert!(lowest(&within) >= lo_planned, "{name}");
+            if name == "sine-grid" {
+                // The plain grid goes below the planned range; the planned one does not.
+                assert!(lowest(&plain) < lo_planned);
+            }
+            assert!(total_ticks(&within, r.control_period) >= 400_000, "{name}");
+        }
+        assert!(trajectory_set_within(&r, "sine-grid", 1000, 0, -0.1).is_err());
+        assert!(trajectory_set_within(&r, "sine-grid", 1000, 0, 3.0).is_err());
     }
 }

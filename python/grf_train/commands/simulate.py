@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of trajectories and noise")
     parser.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
                         help="add an effect, e.g. knee_coulomb=0.4 (repeatable; SI units)")
+    parser.add_argument("--joint-margin", type=float, default=0.0, metavar="RAD",
+                        help="plan the set's motions for joints this far off their stops, rad "
+                        "(e.g. 0.17 = 10 deg; the robot keeps its stops; default 0)")
     parser.add_argument("--out", required=True, help="output log: FILE.csv or FILE.npz")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -57,11 +60,13 @@ def parse_effects(items: list[str]) -> dict[str, float]:
 
 
 def simulate_columns(robot: object, trajectory: str, samples: int, seed: int,
-                     effects: dict[str, float], progress: bool = True) -> dict[str, np.ndarray]:
+                     effects: dict[str, float], progress: bool = True,
+                     joint_margin: float = 0.0) -> dict[str, np.ndarray]:
     """Simulate in batches of runs (for the progress bar); same rows as one ``grf_rs.simulate``."""
     import grf_rs
 
-    plan = grf_rs.simulation_plan(robot, trajectory, samples, seed, effects=effects)
+    plan = grf_rs.simulation_plan(robot, trajectory, samples, seed, effects=effects,
+                                  joint_margin=joint_margin)
     n = len(plan)
     # Each batch runs in parallel over the cores: keep several runs per core in a batch.
     step = max(1, -(-n // CHUNKS), 2 * (os.cpu_count() or 1))
@@ -71,7 +76,7 @@ def simulate_columns(robot: object, trajectory: str, samples: int, seed: int,
         for a in range(0, n, step):
             b = min(n, a + step)
             parts.append(grf_rs.simulate(robot, trajectory, samples, seed, effects=effects,
-                                         runs=(a, b)))
+                                         runs=(a, b), joint_margin=joint_margin))
             bar.update(sum(plan[a:b]))
     if len(parts) == 1:
         return parts[0]
@@ -92,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     robot = grf_rs.Robot.load(args.robot)
     start = time.perf_counter()
     cols = simulate_columns(robot, args.trajectory, args.samples, args.seed, effects,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, joint_margin=args.joint_margin)
     sim_s = time.perf_counter() - start
     grf_rs.write_log(args.out, cols, overwrite=args.overwrite)
     total_s = time.perf_counter() - start
@@ -111,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         "trajectory": args.trajectory,
         "seed": args.seed,
         "effects": effects,
+        "joint_margin": args.joint_margin,
         **stop_summary(cols, args.robot),
     }
     if args.json:
@@ -144,4 +150,5 @@ def stop_note(summary: dict) -> str:
     return (f"note: {len(runs)} of {summary['runs']} runs reach a joint stop (runs {shown}; "
             f"{summary['stop_rows']} rows within {STOP_MARGIN_RAD} rad of a limit): the stop's "
             "reaction torque is in no motor torque, so no torque-based estimator sees the GRF "
-            "there; evaluate --robot scores those rows apart")
+            "there; evaluate --robot scores those rows apart; --joint-margin plans the motions "
+            "farther from the stops")
