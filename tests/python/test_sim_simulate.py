@@ -174,6 +174,8 @@ def test_joint_margin_plans_the_motions_off_the_stops(tmp_path: Path) -> None:
             == [r for r in grf_rs.simulation_plan(authors, within, 400_000, 3)])
     with pytest.raises(ValueError, match="joint_margin"):
         grf_rs.trajectory_set(authors, "sine-grid", 1000, 0, joint_margin=-0.1)
+    with pytest.raises(ValueError, match="plans a named set"):
+        grf_rs.simulation_plan(authors, within, 400_000, 3, joint_margin=0.17)
     res = subprocess.run(CLI + ["simulate", "--robot", "authors", "--samples", "100",
                                 "--joint-margin", "4", "--out", str(tmp_path / "x.csv")],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)

@@ -171,6 +171,10 @@ fn prepare(
             ))
         })?;
         leg_sim::trajectory_set_within(&r, &name, samples, seed, joint_margin).map_err(sim_err)?
+    } else if joint_margin != 0.0 {
+        return Err(PyValueError::new_err(format!(
+            "joint_margin = {joint_margin}: it plans a named set; given trajectories run as given"
+        )));
     } else if let Ok(list) = trajectory.cast::<PyList>() {
         let mut out = Vec::with_capacity(list.len());
         for (i, t) in list.iter().enumerate() {
