@@ -55,13 +55,8 @@ pub fn trajectory_set_within(
     seed: u64,
     joint_margin: f64,
 ) -> Result<Vec<Trajectory>, SimError> {
-    let planned;
-    let robot = if joint_margin == 0.0 {
-        robot
-    } else {
-        planned = robot.with_joint_margin(joint_margin)?;
-        &planned
-    };
+    // A margin of 0 leaves every limit bit for bit as it is.
+    let robot = &robot.with_joint_margin(joint_margin)?;
     let dt = robot.control_period;
     let samples = samples.max(1);
     let runs = match name {
