@@ -170,8 +170,12 @@ def test_joint_margin_plans_the_motions_off_the_stops(tmp_path: Path) -> None:
     # Knee at most -(160 deg - 0.17 rad): both links 0.23 m, so h >= 0.46 cos(|q2| / 2).
     h_min = 0.46 * np.cos((np.radians(160.0) - 0.17) / 2)
     assert _lowest_height(plain) < h_min <= _lowest_height(within)
-    assert (grf_rs.simulation_plan(authors, "sine-grid", 400_000, 3, joint_margin=0.17)
-            == [r for r in grf_rs.simulation_plan(authors, within, 400_000, 3)])
+    # Through the command's simulation (plan and batches): the commanded heights follow.
+    from grf_train.commands.simulate import simulate_columns
+
+    h_d = {m: simulate_columns(authors, "sine-grid", 10_000, 3, {}, progress=False,
+                               joint_margin=m)["h_d"] for m in (0.0, 0.17)}
+    assert h_d[0.0].min() < h_min <= h_d[0.17].min() + 1e-12
     with pytest.raises(ValueError, match="joint_margin"):
         grf_rs.trajectory_set(authors, "sine-grid", 1000, 0, joint_margin=-0.1)
     with pytest.raises(ValueError, match="plans a named set"):
