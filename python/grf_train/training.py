@@ -150,16 +150,22 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
     start_epoch = 0
     best_state = copy.deepcopy(model.state_dict())
     if resume is not None:
-        model.load_state_dict(resume["model"])
-        opt.load_state_dict(resume["optimizer"])
-        if sched is not None and resume.get("scheduler") is not None:
-            sched.load_state_dict(resume["scheduler"])
-        best_state = resume["best_state"]
-        h = resume["history"]
-        hist = History(**h)
-        batch, checkpoint = resume["batch"], resume["checkpoint"]
-        start_epoch = resume["epoch"] + 1
-        gen.set_state(resume["rng"])
+        try:
+            model.load_state_dict(resume["model"])
+            opt.load_state_dict(resume["optimizer"])
+            if sched is not None and resume.get("scheduler") is not None:
+                sched.load_state_dict(resume["scheduler"])
+            best_state = resume["best_state"]
+            hist = History(**resume["history"])
+            batch, checkpoint = resume["batch"], resume["checkpoint"]
+            start_epoch = resume["epoch"] + 1
+            gen.set_state(resume["rng"])
+        except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+            lines = str(exc).strip().splitlines()
+            why = lines[-1].strip() if lines else type(exc).__name__
+            raise ValueError(f"{checkpoint_path or 'the checkpoint'}: cannot resume this run from "
+                             f"it ({why}); resume with the network, schedule and batch it was "
+                             "trained with") from exc
     t0 = time.perf_counter() - hist.seconds
     bar = tqdm(range(start_epoch, cfg.epochs), desc=desc, disable=not progress, leave=False,
                unit="epoch")

@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -304,8 +305,14 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
             raise ValueError(f"{path}: truncated safetensors header")
         n = int.from_bytes(head, "little")
         if n > 100_000_000:
-            raise ValueError(f"{path}: implausible header length {n}")
-        header = json.loads(fh.read(n))
+            raise ValueError(f"{path}: not a safetensors file (header length field {n})")
+        raw = fh.read(n)
+    try:
+        header = json.loads(raw) if len(raw) == n else None
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        header = None
+    if not isinstance(header, dict):
+        raise ValueError(f"{path}: not a safetensors file (its {n}-byte header is not a JSON object)")
     return dict(header.get("__metadata__") or {})
 
 
@@ -317,7 +324,10 @@ def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
-    tensors = load_file(str(path))
+    try:
+        tensors = load_file(str(path))
+    except Exception as exc:  # safetensors' own error type
+        raise ValueError(f"{path}: unreadable tensors ({_first_line(exc)})") from exc
     out: dict[str, Any] = {"info": json.loads(meta["info"]) if "info" in meta else None}
     for stage in STAGES:
         n_layers = 0
@@ -364,7 +374,15 @@ def convert_torchscript(
 ) -> Mlp:
     """Load a TorchScript stage-1 MLP (e.g. the authors' ``author-stage1-model1.pt``, parameters
     ``fc1..fc9``) as an :class:`Mlp`; also write it as ``grf-mlp/1`` to ``out`` when given."""
-    scripted = torch.jit.load(str(pt_path), map_location="cpu")
+    if not Path(pt_path).is_file():
+        raise FileNotFoundError(f"{pt_path}: no such TorchScript file")
+    with warnings.catch_warnings():
+        # The authors' model is TorchScript, so the deprecated loader is the one that reads it.
+        warnings.simplefilter("ignore", FutureWarning)
+        try:
+            scripted = torch.jit.load(str(pt_path), map_location="cpu")
+        except RuntimeError as exc:
+            raise ValueError(f"{pt_path}: not a TorchScript archive ({_first_line(exc)})") from exc
     pairs = _linear_chain(scripted.state_dict())
     _check_chain("stage1", pairs)
     sizes = [int(pairs[0][0].shape[1])] + [int(w.shape[0]) for w, _ in pairs]
@@ -423,7 +441,12 @@ def save_checkpoint(
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a ``grf-ckpt/1`` checkpoint: same keys as :func:`load_model` (Mlp modules rebuilt)."""
-    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises pickle, zip and safetensors errors alike
+        raise ValueError(f"{path}: not a grf-ckpt/1 checkpoint ({_first_line(exc)})") from exc
     if not isinstance(ckpt, dict):
         raise ValueError(f"{path}: not a checkpoint dict")
     out: dict[str, Any] = {"info": ckpt.get("info")}
@@ -438,7 +461,11 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         if not isinstance(arch, dict) or "sizes" not in arch:
             raise ValueError(f"{path}: {stage} present but {stage}_arch (sizes, activation) missing")
         net = Mlp(list(arch["sizes"]), arch.get("activation", "swish"))
-        net.load_state_dict(sd)
+        try:
+            net.load_state_dict(sd)
+        except (RuntimeError, TypeError) as exc:
+            raise ValueError(f"{path}: {stage} does not match {stage}_arch "
+                             f"{list(arch['sizes'])} ({_first_line(exc)})") from exc
         net.eval()
         out[stage] = net
         out[f"{stage}_features"] = ckpt.get(f"{stage}_features")
@@ -455,6 +482,12 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not found:
         raise ValueError(f"{path}: checkpoint holds neither stage1 nor bridge")
     return out
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (torch's run to a paragraph)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _lag_index(n: int, lag: int) -> np.ndarray:

@@ -105,3 +105,29 @@ def test_export_checkpoint_cli_with_bridge(tmp_path: Path) -> None:
     back = weights.load_model(out)
     assert back["stage1"].sizes == [14, 8, 1] and back["bridge"].sizes == [20, 8, 1]
     assert back["info"]["bridge_source"] == str(bridge)
+
+
+def test_export_names_a_file_that_is_not_a_model(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.bin"
+    junk.write_text("t,q1\n0,1\n")
+    ck = weights.save_checkpoint(tmp_path / "c.pt", stage1=weights.Mlp([14, 8, 1]))
+    wrong = torch.load(ck, weights_only=True)
+    wrong["stage1_arch"]["sizes"] = [14, 16, 1]
+    torch.save(wrong, tmp_path / "wrong.pt")
+    bad_json = tmp_path / "bad-json.safetensors"
+    bad_json.write_bytes((10).to_bytes(8, "little") + b"{garbage!!")
+    out = tmp_path / "out.safetensors"
+    cases = [
+        (("--torchscript", str(junk)), "not a TorchScript archive"),
+        (("--torchscript", str(tmp_path / "absent.pt")), "no such TorchScript file"),
+        (("--checkpoint", str(junk)), "not a grf-ckpt/1 checkpoint"),
+        (("--checkpoint", str(tmp_path / "wrong.pt")), "stage1 does not match stage1_arch"),
+        (("--weights", str(junk)), "not a safetensors file"),
+        (("--weights", str(bad_json)), "not a safetensors file"),
+    ]
+    for source, message in cases:
+        r = _cli(*source, "--out", str(out))
+        assert r.returncode == 1, (source, r.stderr)
+        assert "Traceback" not in r.stderr and "Warning" not in r.stderr, r.stderr
+        assert f"error: {source[1]}: {message}" in r.stderr, r.stderr
+        assert not out.exists()

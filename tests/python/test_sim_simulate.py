@@ -103,7 +103,7 @@ def test_sine_phase_and_the_sets_start_at_rest(robot: object) -> None:
 
 @pytest.mark.parametrize("ext", ["csv", "npz"])
 def test_cli_writes_the_log(tmp_path: Path, ext: str) -> None:
-    out = tmp_path / f"sim.{ext}"
+    out = tmp_path / "logs" / "day1" / f"sim.{ext}"  # folders that do not exist yet
     res = subprocess.run(CLI + ["simulate", "--robot", "default", "--trajectory", "random",
                                 "--samples", "3000", "--seed", "11", "--effect",
                                 "knee_coulomb=0.4", "--out", str(out)],

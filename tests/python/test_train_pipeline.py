@@ -58,6 +58,25 @@ def test_stage1_train_then_evaluate(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert res["rmse"] < 5.0 and (tmp_path / "e.png").exists()
 
 
+def test_resume_refuses_a_checkpoint_of_another_run_and_keeps_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = synthetic_log(tmp_path / "sim.csv")
+    out = tmp_path / "s1"
+    argv = ["train-stage1", "--data", str(log), "--out", str(out), "--epochs", "2",
+            "--batch", "64", "--max-rows", "3000", "--layers", "3", "--json"]
+    assert cli.main([*argv, "--nodes", "16"]) == 0
+    ckpt = out / "checkpoint.pt"
+    kept = ckpt.read_bytes()
+    capsys.readouterr()
+    assert cli.main([*argv, "--nodes", "8", "--resume"]) == 1
+    err = capsys.readouterr().err
+    assert f"{ckpt}: cannot resume this run from it (size mismatch" in err, err
+    assert ckpt.read_bytes() == kept
+    ckpt.write_text("not a checkpoint\n")
+    assert cli.main([*argv, "--nodes", "16", "--resume"]) == 1
+    assert f"{ckpt}: not a training checkpoint" in capsys.readouterr().err
+
+
 @pytest.mark.skipif(not HEAD.exists(), reason="shared Sim2Real data not present")
 def test_bridge_train_then_evaluate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     part = tmp_path / "head.csv"

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -73,8 +72,7 @@ def _check(out: Path, model: dict[str, Any]) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.force:
-        print(f"grf-train export: {args.out} exists (use --force to overwrite)", file=sys.stderr)
-        return 1
+        raise FileExistsError(f"{args.out} exists (use --force to overwrite)")
     if args.torchscript is not None:
         net = weights.convert_torchscript(args.torchscript, activation=args.activation)
         model: dict[str, Any] = {

@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed {args.seed}: must be non-negative")
     if Path(args.out).exists() and not args.overwrite:  # before the work, not after it
         raise FileExistsError(f"{args.out} exists (use --overwrite to replace it)")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)  # likewise: not after simulating
     effects = parse_effects(args.effect)
     robot = grf_rs.Robot.load(args.robot)
     start = time.perf_counter()

@@ -418,7 +418,13 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         if not ckpt_path.exists():
             raise ValueError(f"{ckpt_path}: no checkpoint to resume from")
-        resume = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        try:
+            resume = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises pickle, zip and safetensors errors alike
+            raise ValueError(f"{ckpt_path}: not a training checkpoint "
+                             f"({type(exc).__name__}: {exc})") from exc
+        if not isinstance(resume, dict):
+            raise ValueError(f"{ckpt_path}: not a training checkpoint")
     metrics: dict = {"data": sources, "split": how, "train_rows": int(len(i_tr)),
                      "val_rows": int(len(i_va)), "config": cfg.to_dict(),
                      "architecture": describe(model), "target": args.target,
