@@ -81,6 +81,7 @@ per motion gives 0.336, 0.319, 0.324, 0.300, 0.296 for the 4 s motions at 0.47 H
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 
@@ -89,7 +90,7 @@ import torch
 
 from grf_train.data import bridge_windows, rest_cut
 from grf_train.metrics import scores
-from grf_train.models import MLP, ensemble, fold_input_transform
+from grf_train.models import ACTIVATIONS, MLP, ensemble, fold_input_transform
 from grf_train.pool import worker_pool
 from grf_train.training import TrainConfig, fit, predict
 
@@ -116,6 +117,29 @@ class BridgeRecipe:
     # Stance gate (bridge.stance_min, see gate()): N, None for no gate, or "auto" for
     # STANCE_AUTO_FRACTION of the training part's median stage-1 value (stance_gate()).
     stance_min: float | str | None = "auto"
+
+    def check(self) -> BridgeRecipe:
+        """Raise ValueError naming the first setting out of its range; return the recipe."""
+        def need(ok: bool, what: str) -> None:
+            if not ok:
+                raise ValueError(f"bridge recipe: {what}")
+
+        need(self.count >= 1, f"count {self.count}: at least 1 sample")
+        need(self.interval_ms >= 1, f"interval {self.interval_ms} ms: at least 1 ms")
+        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden),
+             f"hidden {list(self.hidden)}: at least one layer, every width at least 1")
+        need(self.activation in ACTIVATIONS,
+             f"activation {self.activation!r}: one of {sorted(ACTIVATIONS)}")
+        need(self.design in ("offsets", "raw"), f"design {self.design!r}: offsets | raw")
+        need(self.epochs >= 1, f"epochs {self.epochs}: at least 1")
+        need(self.batch >= 1, f"batch {self.batch}: at least 1")
+        need(self.ensemble >= 1, f"ensemble {self.ensemble}: at least 1 member")
+        need(math.isfinite(self.lr) and self.lr > 0, f"learning rate {self.lr}: positive")
+        need(math.isfinite(self.weight_decay) and self.weight_decay >= 0,
+             f"weight decay {self.weight_decay}: zero or positive")
+        need(self.skip in ("linear", "none"), f"skip {self.skip!r}: linear | none")
+        need(0 <= self.drop_head < 1, f"drop_head {self.drop_head}: a fraction in [0, 1)")
+        return self
 
     def to_dict(self) -> dict:
         """Plain dict for metrics files."""
@@ -228,8 +252,7 @@ def train_bridge(w_tr: np.ndarray, t_tr: np.ndarray, w_va: np.ndarray, t_va: np.
     worker processes. ``progress`` is an optional tqdm bar advanced once per member.
     """
     t0 = time.perf_counter()
-    if recipe.skip not in ("linear", "none"):
-        raise ValueError(f"unknown skip {recipe.skip!r}: linear | none")
+    recipe.check()
     if recipe.skip == "linear":
         path_gain(recipe.activation)  # refuse an activation that cannot carry the line early
     gate_n = stance_gate(recipe.stance_min, w_tr[:, -1])
@@ -239,7 +262,7 @@ def train_bridge(w_tr: np.ndarray, t_tr: np.ndarray, w_va: np.ndarray, t_va: np.
         raise ValueError(f"no training window is in stance: each holds a stage-1 value below "
                          f"the stance gate ({gate_n} N)")
     line = fit_line(w_tr, t_tr) if recipe.skip == "linear" else (0.0, 0.0)
-    seeds = [recipe.seed + k for k in range(max(1, recipe.ensemble))]
+    seeds = [recipe.seed + k for k in range(recipe.ensemble)]
     tasks = [(w_tr, t_tr, w_va, t_va, recipe.to_dict(), s, line) for s in seeds]
     results: list[tuple[dict, dict]] = []
     if jobs > 1 and len(tasks) > 1:

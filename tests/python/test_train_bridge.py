@@ -194,3 +194,4 @@ def test_the_automatic_stance_gate_scales_with_the_stage1_level() -> None:
     assert stance_gate(5.0, np.zeros(3)) == 5.0 and stance_gate(None, np.ones(3)) is None
     with pytest.raises(ValueError, match="'auto' or None"):
         stance_gate("often", np.ones(3))
+

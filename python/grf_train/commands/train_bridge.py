@@ -117,7 +117,9 @@ def recipe_from_args(args: argparse.Namespace) -> BridgeRecipe:
     if args.quick:
         r.epochs = min(r.epochs, 6)
         r.ensemble = min(r.ensemble, 2)
-    return r
+    if args.jobs < 1:
+        raise ValueError(f"--jobs {args.jobs}: at least 1")
+    return r.check()
 
 
 def load_series(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
@@ -180,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
             raise DataError(args.data, f"the contiguous {k} part is too short for one window",
                             row=n)
     phases = 2 + (0 if args.no_random else 1)
-    bar = tqdm(total=phases * max(1, recipe.ensemble), desc="bridge", unit="model",
+    bar = tqdm(total=phases * recipe.ensemble, desc="bridge", unit="model",
                disable=args.json and not sys.stderr.isatty())
     # The paper's figure belongs to its Sim2Real data; a measured log of another robot is not
     # compared with it.
@@ -220,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
     bar.close()
     metrics["final"] = {"seconds": secs_f, "train_rows": int(len(w_fin[0])),
                         "architecture": describe(m_f),
-                        "members": max(1, recipe.ensemble),
+                        "members": recipe.ensemble,
                         "member_architecture": f"{recipe.count}-{'-'.join(map(str, recipe.hidden))}-1",
                         "skip": recipe.skip,
                         "best_epochs": [h["best_epoch"] for h in hists_f]}

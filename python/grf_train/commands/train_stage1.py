@@ -370,8 +370,11 @@ def run(args: argparse.Namespace) -> int:
     """Train, report, write the outputs."""
     if args.layers < 1 or args.nodes < 1:
         raise ValueError("--layers and --nodes must be positive")
+    if args.max_rows < 0:
+        raise ValueError(f"--max-rows {args.max_rows}: zero (all rows) or positive")
     t_start = time.perf_counter()
     resolve_profile(args)
+    config_from_args(args).check()  # before the data is read, not after
     if not 0.0 <= args.others_weight <= 1.0:
         raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     torch.set_num_threads(max(1, args.threads))
