@@ -183,6 +183,12 @@ def test_table4_cell_selection_keeps_named_cells_and_refuses_unknown_ones(tmp_pa
     out = tmp_path / "sweep"
     assert cli.main(["sweep", "table5", "--nodes", "8", "--out", str(out)]) != 0
     assert not out.exists() or not any(out.iterdir())
+    for option in (["--epochs", "-1"], ["--max-seconds", "nan"], ["--max-rows", "-2"],
+                   ["--workers", "0"]):
+        with pytest.raises(ValueError, match=f"sweep table4 {option[0]} {option[1]}"):
+            sweep.grid(p.parse_args(["table4", "--out", "x", "--tiny", *option]))
+        assert cli.main(["sweep", "table4", "--tiny", "--out", str(out), *option]) != 0
+        assert not out.exists() or not any(out.iterdir())
 
 
 def test_results_set_the_variance_init_cells_next_to_the_default_ones(tmp_path: Path) -> None:

@@ -102,6 +102,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def budget(args: argparse.Namespace) -> dict[str, Any]:
     """Per-trial training budget the options select."""
+    for flag, value in (("--epochs", args.epochs), ("--max-seconds", args.max_seconds),
+                        ("--max-rows", args.max_rows)):
+        if not value >= 0:  # also refuses NaN
+            raise ValueError(f"sweep {args.table} {flag} {value}: zero (the table's default) "
+                             "or positive")
+    if args.workers < 1:
+        raise ValueError(f"sweep {args.table} --workers {args.workers}: at least 1")
     if args.table == "table4":
         b = {"epochs": 40, "max_seconds": 240.0, "max_rows": 200_000}
         if args.quick:
