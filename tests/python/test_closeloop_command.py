@@ -54,6 +54,8 @@ def test_bad_input_names_the_problem(tmp_path: Path) -> None:
     np.savetxt(nan, rows, delimiter=",", header="t,q1,q2,dq1,dq2,tau1,tau2,grf", comments="")
     p = run("--measured", str(nan), "--out", str(tmp_path / "o"))
     assert p.returncode == 1 and "row 4" in p.stderr and "grf" in p.stderr
+    p = run("--measured", str(nan), "--out", str(tmp_path / "o"), "--bootstrap", "0")
+    assert p.returncode == 1 and "--bootstrap 0: at least 2" in p.stderr
 
 
 def test_retrain_keeps_stdout_one_json_object_and_trains_on_stance(tmp_path: Path) -> None:

@@ -81,6 +81,12 @@ def test_compare_table_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "momentum observer" in text and "sliding-mode observer" in text and "RMSE" in text
     assert cli.main(["compare", "--data", str(tmp_path / "missing.csv"),
                      "--model", str(model)]) == 1
+    capsys.readouterr()
+    for option, message in ((["--skip", "-1"], "--skip -1.0 s: zero or positive"),
+                            (["--momentum-bandwidth", "0"],
+                             "`bandwidth` = 0: must be finite, positive and at most 1000")):
+        assert cli.main(["compare", "--data", str(log), "--model", str(model), *option]) == 1
+        assert message in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not hasattr(grf_rs, "simulate"), reason="grf_rs.simulate not in this build")

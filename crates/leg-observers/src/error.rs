@@ -41,7 +41,11 @@ pub(crate) fn check(name: &'static str, value: f64, lo: f64, hi: f64) -> Result<
         Err(ObserverError::Gain {
             name,
             value,
-            reason: format!("must be finite and in [{lo}, {hi}]"),
+            reason: if lo == f64::MIN_POSITIVE {
+                format!("must be finite, positive and at most {hi}")
+            } else {
+                format!("must be finite and in [{lo}, {hi}]")
+            },
         })
     }
 }

@@ -40,6 +40,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if not 0.2 <= args.fit_fraction <= 0.9:
         raise ValueError("--fit-fraction must be in [0.2, 0.9]")
+    if args.bootstrap < 2:
+        raise ValueError(f"--bootstrap {args.bootstrap}: at least 2 resamples (the parameters' "
+                         "uncertainties are their spread)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cols = read_measured(args.measured)

@@ -291,6 +291,10 @@ def _optional(path: str) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Score all estimators on one log and report."""
+    if not args.skip >= 0:  # also refuses NaN
+        raise ValueError(f"--skip {args.skip} s: zero or positive")
+    if args.quick_samples < 1:
+        raise ValueError(f"--quick-samples {args.quick_samples}: at least 1")
     cols = load(args.data)
     if args.target not in cols:
         raise ValueError(f"{args.data}: no column {args.target!r}")
