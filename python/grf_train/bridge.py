@@ -120,25 +120,26 @@ class BridgeRecipe:
 
     def check(self) -> BridgeRecipe:
         """Raise ValueError naming the first setting out of its range; return the recipe."""
-        def need(ok: bool, what: str) -> None:
+        finite = math.isfinite
+        for ok, what in (
+            (self.count >= 1, f"count {self.count}: at least 1 sample"),
+            (self.interval_ms >= 1, f"interval {self.interval_ms} ms: at least 1 ms"),
+            (len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden),
+             f"hidden {list(self.hidden)}: at least one layer, every width at least 1"),
+            (self.activation in ACTIVATIONS,
+             f"activation {self.activation!r}: one of {sorted(ACTIVATIONS)}"),
+            (self.design in ("offsets", "raw"), f"design {self.design!r}: offsets | raw"),
+            (self.epochs >= 1, f"epochs {self.epochs}: at least 1"),
+            (self.batch >= 1, f"batch {self.batch}: at least 1"),
+            (self.ensemble >= 1, f"ensemble {self.ensemble}: at least 1 member"),
+            (finite(self.lr) and self.lr > 0, f"learning rate {self.lr}: positive"),
+            (finite(self.weight_decay) and self.weight_decay >= 0,
+             f"weight decay {self.weight_decay}: zero or positive"),
+            (self.skip in ("linear", "none"), f"skip {self.skip!r}: linear | none"),
+            (0 <= self.drop_head < 1, f"drop_head {self.drop_head}: a fraction in [0, 1)"),
+        ):
             if not ok:
                 raise ValueError(f"bridge recipe: {what}")
-
-        need(self.count >= 1, f"count {self.count}: at least 1 sample")
-        need(self.interval_ms >= 1, f"interval {self.interval_ms} ms: at least 1 ms")
-        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden),
-             f"hidden {list(self.hidden)}: at least one layer, every width at least 1")
-        need(self.activation in ACTIVATIONS,
-             f"activation {self.activation!r}: one of {sorted(ACTIVATIONS)}")
-        need(self.design in ("offsets", "raw"), f"design {self.design!r}: offsets | raw")
-        need(self.epochs >= 1, f"epochs {self.epochs}: at least 1")
-        need(self.batch >= 1, f"batch {self.batch}: at least 1")
-        need(self.ensemble >= 1, f"ensemble {self.ensemble}: at least 1 member")
-        need(math.isfinite(self.lr) and self.lr > 0, f"learning rate {self.lr}: positive")
-        need(math.isfinite(self.weight_decay) and self.weight_decay >= 0,
-             f"weight decay {self.weight_decay}: zero or positive")
-        need(self.skip in ("linear", "none"), f"skip {self.skip!r}: linear | none")
-        need(0 <= self.drop_head < 1, f"drop_head {self.drop_head}: a fraction in [0, 1)")
         return self
 
     def to_dict(self) -> dict:

@@ -96,29 +96,6 @@ class History:
     seconds_to_target: float | None = None
     stopped: str = "epochs"
 
-    def check(self) -> TrainConfig:
-        """Raise ValueError naming the first setting out of its range; return the config."""
-        finite = math.isfinite
-        for ok, what in (
-            (self.epochs >= 1, f"epochs {self.epochs}: at least 1"),
-            (self.batch >= 1, f"batch {self.batch}: at least 1"),
-            (finite(self.lr) and self.lr > 0, f"learning rate {self.lr}: positive"),
-            (finite(self.weight_decay) and self.weight_decay >= 0,
-             f"weight decay {self.weight_decay}: zero or positive"),
-            (finite(self.checkpoint) and self.checkpoint > 0,
-             f"checkpoint loss {self.checkpoint}: positive"),
-            (0 < self.checkpoint_factor < 1, f"checkpoint factor {self.checkpoint_factor}: in (0, 1)"),
-            (self.batch_factor >= 1, f"batch factor {self.batch_factor}: at least 1"),
-            (self.patience >= 0, f"patience {self.patience}: zero or positive"),
-            (finite(self.target_rmse) and self.target_rmse >= 0,
-             f"target RMSE {self.target_rmse} N: zero or positive"),
-            (finite(self.max_seconds) and self.max_seconds >= 0,
-             f"time budget {self.max_seconds} s: zero or positive"),
-        ):
-            if not ok:
-                raise ValueError(f"training: {what}")
-        return self
-
     def to_dict(self) -> dict:
         """Plain dict for metrics files."""
         return asdict(self)
