@@ -327,7 +327,7 @@ def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     try:
         tensors = load_file(str(path))
     except Exception as exc:  # safetensors' own error type
-        raise ValueError(f"{path}: unreadable tensors ({_first_line(exc)})") from exc
+        raise ValueError(f"{path}: unreadable tensors ({first_line(exc)})") from exc
     out: dict[str, Any] = {"info": json.loads(meta["info"]) if "info" in meta else None}
     for stage in STAGES:
         n_layers = 0
@@ -382,7 +382,7 @@ def convert_torchscript(
         try:
             scripted = torch.jit.load(str(pt_path), map_location="cpu")
         except RuntimeError as exc:
-            raise ValueError(f"{pt_path}: not a TorchScript archive ({_first_line(exc)})") from exc
+            raise ValueError(f"{pt_path}: not a TorchScript archive ({first_line(exc)})") from exc
     pairs = _linear_chain(scripted.state_dict())
     _check_chain("stage1", pairs)
     sizes = [int(pairs[0][0].shape[1])] + [int(w.shape[0]) for w, _ in pairs]
@@ -446,7 +446,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     try:
         ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises pickle, zip and safetensors errors alike
-        raise ValueError(f"{path}: not a grf-ckpt/1 checkpoint ({_first_line(exc)})") from exc
+        raise ValueError(f"{path}: not a grf-ckpt/1 checkpoint ({first_line(exc)})") from exc
     if not isinstance(ckpt, dict):
         raise ValueError(f"{path}: not a checkpoint dict")
     out: dict[str, Any] = {"info": ckpt.get("info")}
@@ -465,7 +465,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
             net.load_state_dict(sd)
         except (RuntimeError, TypeError) as exc:
             raise ValueError(f"{path}: {stage} does not match {stage}_arch "
-                             f"{list(arch['sizes'])} ({_first_line(exc)})") from exc
+                             f"{list(arch['sizes'])} ({first_line(exc)})") from exc
         net.eval()
         out[stage] = net
         out[f"{stage}_features"] = ckpt.get(f"{stage}_features")
@@ -484,7 +484,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return out
 
 
-def _first_line(exc: BaseException) -> str:
+def first_line(exc: BaseException) -> str:
     """The first line of an exception's message (torch's run to a paragraph)."""
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__

@@ -425,7 +425,7 @@ def run(args: argparse.Namespace) -> int:
             resume = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises pickle, zip and safetensors errors alike
             raise ValueError(f"{ckpt_path}: not a training checkpoint "
-                             f"({type(exc).__name__}: {exc})") from exc
+                             f"({type(exc).__name__}: {weights.first_line(exc)})") from exc
         if not isinstance(resume, dict):
             raise ValueError(f"{ckpt_path}: not a training checkpoint")
     metrics: dict = {"data": sources, "split": how, "train_rows": int(len(i_tr)),
