@@ -171,8 +171,10 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
                         + ",".join(LOG_COLUMNS))
     for k, name in enumerate(LOG_COLUMNS):
         if name not in table.names:
-            raise DataError(path, f"missing column {name!r} (header: {','.join(table.names)})",
-                            column=name)
+            hint = ("; a two-column estimate log is headed stage1,grf or estimate,grf"
+                    if len(table.names) == 2 else "")
+            raise DataError(path, f"missing column {name!r} (header: {','.join(table.names)})"
+                            + hint, column=name)
         if table.names.index(name) != k:
             raise DataError(path, f"column {name!r} at position {table.names.index(name) + 1}, "
                             f"expected {k + 1}", column=name)
@@ -199,7 +201,7 @@ def detect_kind(path: str | Path) -> str:
         raise DataError(path, "empty file: no header and no data rows")
     cells = [c.strip() for c in first.split(",")]
     if not all(_is_number(c) for c in cells):
-        return "log"
+        return "sim2real" if sim2real_header(cells) else "log"
     if len(cells) == 15:
         return "raisim"
     if len(cells) == 2:
@@ -216,12 +218,29 @@ def read_raisim(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return t.values[:, :14].copy(), t.values[:, 14].copy()
 
 
+#: Header names of a two-column estimate log (the close-the-loop convention): the stage-1
+#: estimate under one of these, the measured force under ``grf``.
+STAGE1_NAMES: tuple[str, ...] = ("stage1", "estimate")
+
+
+def sim2real_header(names: list[str]) -> bool:
+    """True for the header of a two-column estimate log: ``stage1,grf`` or ``estimate,grf``
+    (either order)."""
+    return len(names) == 2 and "grf" in names and any(n in names for n in STAGE1_NAMES)
+
+
 def read_sim2real(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's Sim2Real CSV: ``(stage-1 estimate [n], measured grf [n])`` in N."""
+    """``(stage-1 estimate [n], measured grf [n])`` in N from the paper's headerless Sim2Real
+    CSV (estimate first) or a two-column CSV with the header ``stage1,grf`` or ``estimate,grf``
+    (columns by name)."""
     t = read_csv(path, expected_columns=2)
-    if t.names is not None:
-        raise DataError(path, "expected a headerless 2-column Sim2Real CSV")
-    return t.values[:, 0].copy(), t.values[:, 1].copy()
+    if t.names is None:
+        return t.values[:, 0].copy(), t.values[:, 1].copy()
+    if not sim2real_header(t.names):
+        raise DataError(path, f"a two-column CSV with a header needs the columns stage1 (or "
+                        f"estimate) and grf; the header is {','.join(t.names)}")
+    est = next(i for i, n in enumerate(t.names) if n in STAGE1_NAMES)
+    return t.values[:, est].copy(), t.values[:, t.names.index("grf")].copy()
 
 
 def run_ids(cols: dict[str, np.ndarray]) -> np.ndarray:

@@ -82,6 +82,26 @@ def test_bad_sim2real(tmp_path: Path) -> None:
         read_sim2real(p)
 
 
+def test_a_two_column_estimate_log_with_a_header_reads_by_name(tmp_path: Path) -> None:
+    rows = "40.5,38.0\n41.0,38.5\n"
+    (tmp_path / "plain.csv").write_text(rows)
+    (tmp_path / "named.csv").write_text("stage1,grf\n" + rows)
+    swapped = "".join(f"{b},{a}\n" for a, b in (r.split(",") for r in rows.split()))
+    (tmp_path / "swapped.csv").write_text("grf,estimate\n" + swapped)
+    expect = read_sim2real(tmp_path / "plain.csv")
+    np.testing.assert_array_equal(expect[0], [40.5, 41.0])
+    for name in ("named.csv", "swapped.csv"):
+        assert detect_kind(tmp_path / name) == "sim2real"
+        got = read_sim2real(tmp_path / name)
+        np.testing.assert_array_equal(got[0], expect[0])
+        np.testing.assert_array_equal(got[1], expect[1])
+    # Other names are not guessed at: the error says which header is expected.
+    (tmp_path / "other.csv").write_text("stage1,loadcell\n" + rows)
+    assert detect_kind(tmp_path / "other.csv") == "log"
+    with pytest.raises(DataError, match="headed stage1,grf or estimate,grf"):
+        read_log(tmp_path / "other.csv")
+
+
 def test_detect_kind(tmp_path: Path) -> None:
     assert detect_kind(write_log(tmp_path / "l.csv")) == "log"
     (tmp_path / "r.csv").write_text(",".join(["0"] * 15) + "\n")

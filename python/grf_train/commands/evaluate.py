@@ -2,7 +2,8 @@
 
 ``--data`` may be a measured log (both stages, or stage 1 alone with ``--stage1-only``), the
 authors' 15-column RaiSim CSV (stage 1 on ready-made feature rows) or the paper's 2-column
-Sim2Real CSV (then ``--model`` holds a bridge, fed with the CSV's stage-1 column; with
+Sim2Real CSV, headerless or headed ``stage1,grf`` / ``estimate,grf`` (then ``--model`` holds
+a bridge, fed with the CSV's stage-1 column; with
 ``--stage1-only`` that column itself is scored, on the rows the bridge scores). Prints RMSE,
 MSE, R^2, max error and n (``--json``: one JSON object), optionally a PNG of estimate vs
 measured over time. Rows before the estimator's histories are full are not scored.
@@ -38,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Command-line options."""
     parser.add_argument("--model", required=True, help="weights file (grf-mlp/1 safetensors)")
     parser.add_argument("--data", required=True,
-                        help="measured log, RaiSim 15-column CSV or Sim2Real 2-column CSV")
+                        help="measured log, RaiSim 15-column CSV or Sim2Real 2-column CSV "
+                        "(headerless, or headed stage1,grf / estimate,grf)")
     parser.add_argument("--stage1-only", action="store_true",
                         help="score stage 1 even when the model holds a bridge (on a Sim2Real "
                         "CSV: its own stage-1 column, on the rows the bridge is scored on)")

@@ -1,6 +1,7 @@
 """``grf-train train-bridge``: the Sim2Real bridge from measured data.
 
-Reads the paper's two-column Sim2Real CSV (stage-1 estimate, load-cell GRF) or a measured log
+Reads the paper's two-column Sim2Real CSV (stage-1 estimate, load-cell GRF; headerless, or
+headed ``stage1,grf`` / ``estimate,grf``) or a measured log
 (stage-1 outputs computed from it with ``--stage1 M``). Reports a contiguous split in time
 (cut in a rest period: train | held-out test, the last ~22 % of the rows; ``--validation`` adds
 an early-stopping part before the test part; the rows before a rest near 15 % are left out of
