@@ -100,3 +100,22 @@ def test_compare_on_a_simulated_log(tmp_path: Path) -> None:
     grf = np.asarray(cols["grf"])
     assert out["momentum"]["rmse"] < 0.05 * (grf.max() - grf.min())
     assert out["smo"]["rmse"] < 0.05 * (grf.max() - grf.min())
+
+
+@pytest.mark.skipif(not hasattr(grf_rs, "simulate"), reason="grf_rs.simulate not in this build")
+def test_the_quick_model_folder_keeps_the_model_not_the_simulated_log(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+    import tempfile
+
+    from grf_train.commands import compare
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    args = argparse.Namespace(work=None, quick_samples=3000, robot="default", seed=5)
+    model = compare.quick_stage1(args)
+    work = model.parent.parent
+    assert work.parent == tmp_path and work.name.startswith("grf-compare-")
+    assert model.exists() and not (work / "train.npz").exists()
+    kept = tmp_path / "kept"
+    args.work = str(kept)  # a named folder keeps everything
+    assert compare.quick_stage1(args).exists() and (kept / "train.npz").exists()

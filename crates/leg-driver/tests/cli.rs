@@ -1,7 +1,6 @@
 //! The binary as acceptance runs it: `run --sim --fast`, `export`, a real-time `run --sim`,
 //! SIGTERM (safe stop, valid file) and kill -9 (readable up to the last complete chunk).
 
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -12,18 +11,19 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_leg-driver"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("leg-driver-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    let p = d.join(name);
-    let _ = std::fs::remove_file(&p);
-    p
+/// A fresh directory for one test's files, removed when the test ends (also when it fails).
+fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("leg-driver-test-")
+        .tempdir()
+        .expect("temporary directory")
 }
 
 #[test]
 fn fast_sim_run_then_export_to_measured_log_csv() {
-    let log = tmp("run.mcap");
-    let csv = tmp("run.csv");
+    let dir = scratch();
+    let log = dir.path().join("run.mcap");
+    let csv = dir.path().join("run.csv");
     let out = bin()
         .args(["run", "--sim", "--fast", "--duration", "2", "--log"])
         .arg(&log)
@@ -84,7 +84,8 @@ fn fast_sim_run_then_export_to_measured_log_csv() {
 
 #[test]
 fn bad_config_is_refused_naming_the_field() {
-    let cfg = tmp("bad.toml");
+    let dir = scratch();
+    let cfg = dir.path().join("bad.toml");
     let text = leg_driver::config::SIM_CONFIG.replace("model = \"seed\" }", "model = \"nope\" }");
     std::fs::write(&cfg, text).unwrap();
     let out = bin()
@@ -99,8 +100,9 @@ fn bad_config_is_refused_naming_the_field() {
 
 #[test]
 fn sigterm_stops_safely_and_kill9_leaves_a_readable_file() {
+    let dir = scratch();
     // SIGTERM: safe stop, complete file.
-    let log = tmp("term.mcap");
+    let log = dir.path().join("term.mcap");
     let child = bin()
         .args(["run", "--sim", "--duration", "30", "--no-realtime", "--log"])
         .arg(&log)
@@ -126,7 +128,7 @@ fn sigterm_stops_safely_and_kill9_leaves_a_readable_file() {
     assert!(c.ticks.iter().any(|r| r.mode == Mode::Damping));
 
     // kill -9: readable up to the last complete chunk.
-    let log = tmp("killed.mcap");
+    let log = dir.path().join("killed.mcap");
     let mut child = bin()
         .args(["run", "--sim", "--duration", "30", "--no-realtime", "--log"])
         .arg(&log)
@@ -143,7 +145,7 @@ fn sigterm_stops_safely_and_kill9_leaves_a_readable_file() {
     // Records are in order from the start.
     assert_eq!(c.ticks[0].tick, 0);
     assert!(c.ticks.windows(2).all(|w| w[1].tick > w[0].tick));
-    let csv = tmp("killed.csv");
+    let csv = dir.path().join("killed.csv");
     let out = bin()
         .arg("export")
         .arg(&log)

@@ -11,12 +11,12 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_leg-driver"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("leg-driver-obs-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    let p = d.join(name);
-    let _ = std::fs::remove_file(&p);
-    p
+/// A fresh directory for one test's files, removed when the test ends (also when it fails).
+fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("leg-driver-obs-test-")
+        .tempdir()
+        .expect("temporary directory")
 }
 
 /// Header and rows of a CSV of numbers (`nan` parses to NaN).
@@ -37,8 +37,9 @@ fn read_csv(path: &PathBuf) -> (Vec<String>, Vec<Vec<f64>>) {
 
 #[test]
 fn fast_sim_run_with_both_observers_tracks_the_stance_grf() {
-    let log = tmp("obs.mcap");
-    let csv = tmp("obs.csv");
+    let dir = scratch();
+    let log = dir.path().join("obs.mcap");
+    let csv = dir.path().join("obs.csv");
     let out = bin()
         .args(["run", "--sim", "--fast", "--duration", "2", "--log"])
         .arg(&log)
@@ -111,8 +112,9 @@ fn fast_sim_run_with_both_observers_tracks_the_stance_grf() {
 
 #[test]
 fn config_selects_the_observers() {
-    let cfg = tmp("obs.toml");
-    let log = tmp("cfg.mcap");
+    let dir = scratch();
+    let cfg = dir.path().join("obs.toml");
+    let log = dir.path().join("cfg.mcap");
     std::fs::write(
         &cfg,
         format!(

@@ -9,7 +9,8 @@ histories).
 
 Without ``--model`` the stage-1 network comes from ``train-stage1 --quick`` on a log simulated
 for the same robot (``--robot``; a different seed than any evaluation log), written to
-``--work`` so that the next run can reuse it with ``--model``.
+``--work`` so that the next run can reuse it with ``--model`` (without ``--work``: a temporary
+folder that keeps the model and its metrics, not the simulated log).
 """
 
 from __future__ import annotations
@@ -101,6 +102,8 @@ def quick_stage1(args: argparse.Namespace) -> Path:
         code = train_stage1.run(targs)
     if code != 0:
         raise ValueError(f"quick stage-1 training failed (exit {code}); see {work}")
+    if not args.work:
+        data.unlink()  # the simulated log is most of the temporary folder's size (14 MB)
     model = work / "stage1" / "stage1.safetensors"
     print(f"compare: quick stage-1 model {model} (reuse with --model)", file=sys.stderr)
     return model
