@@ -136,7 +136,29 @@ def test_bridge_from_measured_log_with_stage1_model(tmp_path: Path) -> None:
     assert m["paper_mse"] is None  # the paper's figure is for its own Sim2Real data only
     assert weights.load_model(out / "bridge.safetensors")["bridge_features"]["count"] == 5
     rc = cli.main(["train-bridge", "--data", str(log), "--out", str(tmp_path / "c")])
-    assert rc == 1  # a measured log needs --stage1
+    assert rc == 1  # a measured log needs --stage1, or a stage1 column of its own
+
+
+def test_bridge_from_a_driver_log_uses_its_logged_stage1_column(tmp_path: Path) -> None:
+    from grf_train.commands.train_bridge import logged_series
+
+    cols = {"t": np.arange(8) / 1000, "grf": np.arange(8.0),
+            "run": np.array([0, 0, 0, 0, 1, 1, 1, 1.0]),
+            "stage1": np.array([np.nan, 1, 2, np.nan, 4, 5, 6, 7])}
+    x, y, runs, engine = logged_series(cols)
+    np.testing.assert_array_equal(x, [1, 2, 4, 5, 6, 7])
+    np.testing.assert_array_equal(y, [1, 2, 4, 5, 6, 7])
+    assert engine == "logged" and list(runs) == [1, 1, 2, 2, 2, 2]  # gap and run both split
+    log = synthetic_log(tmp_path / "robot.csv", runs=2, n=6000)
+    lines = log.read_text().splitlines()
+    rows = [line + f",{'nan' if k < 40 else 30 + (k % 97) / 10}" for k, line in enumerate(lines[1:])]
+    log.write_text("\n".join([lines[0] + ",stage1", *rows]) + "\n")
+    out = tmp_path / "b"
+    rc = cli.main(["train-bridge", "--data", str(log), "--out", str(out), "--epochs", "1",
+                   "--ensemble", "1", "--count", "5", "--interval", "10", "--no-random"])
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stage1_engine"] == "logged" and m["rows"] == 12_000 - 40
 
 
 def test_stage1_domain_randomisation_simulates_sampled_effects(tmp_path: Path) -> None:

@@ -2,7 +2,8 @@
 
 Reads the paper's two-column Sim2Real CSV (stage-1 estimate, load-cell GRF; headerless, or
 headed ``stage1,grf`` / ``estimate,grf``) or a measured log
-(stage-1 outputs computed from it with ``--stage1 M``). Reports a contiguous split in time
+(stage-1 outputs computed from it with ``--stage1 M``, or without it the log's own ``stage1``
+column, the estimate ``leg-driver`` computed on the robot). Reports a contiguous split in time
 (cut in a rest period: train | held-out test, the last ~22 % of the rows; ``--validation`` adds
 an early-stopping part before the test part; the rows before a rest near 15 % are left out of
 every part's training data, ``--drop-head``) and a random row split, then trains the deployed
@@ -53,7 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Command-line options."""
     d = BridgeRecipe()
     parser.add_argument("--data", required=True, help="Sim2Real 2-column CSV or a measured log")
-    parser.add_argument("--stage1", help="stage-1 model (safetensors) for measured logs")
+    parser.add_argument("--stage1", help="stage-1 model (safetensors) for measured logs "
+                        "(default: the log's own stage1 column, when it has one)")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--count", type=int, default=d.count,
                         help=f"stage-1 samples per window (default {d.count}; the paper's 20)")
@@ -133,17 +135,31 @@ def load_series(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, np.nd
         return x, y, np.zeros(len(x), dtype=np.int64), "given"
     if kind == "raisim":
         raise DataError(path, "a RaiSim stage-1 CSV has no measured series for the bridge")
+    cols = read_log(path)
     if not args.stage1:
-        raise DataError(path, "a measured log needs --stage1 MODEL to compute stage-1 outputs")
+        if "stage1" in cols and np.isfinite(cols["stage1"]).any():
+            return logged_series(cols)
+        raise DataError(path, "a measured log needs --stage1 MODEL to compute stage-1 outputs "
+                        "(or a stage1 column, as leg-driver export writes)")
     from grf_train.engine import estimate_log
 
-    cols = read_log(path)
     out, engine = estimate_log(args.stage1, path, cols)
     x = np.asarray(out["stage1"], dtype=np.float64)
     if not np.isfinite(x).all():
         bad = int(np.flatnonzero(~np.isfinite(x))[0])
         raise DataError(path, "stage-1 estimate not finite", row=bad + 1)
     return x, cols["grf"], run_ids(cols), engine
+
+
+def logged_series(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """The series of a log's own ``stage1`` column (the estimate the driver computed on the
+    robot, engine ``"logged"``): rows without one (warm-up, faults) are left out, and each
+    stretch between them is a run of its own, so no window spans a gap."""
+    x = np.asarray(cols["stage1"], dtype=np.float64)
+    runs = run_ids(cols)
+    ok = np.isfinite(x)
+    starts = ok & ~np.concatenate([[False], ok[:-1] & (runs[1:] == runs[:-1])])
+    return x[ok], cols["grf"][ok], np.cumsum(starts)[ok], "logged"
 
 
 def split_by_runs(segments: list[tuple[int, int]], runs: np.ndarray) -> list[tuple[int, int]]:
