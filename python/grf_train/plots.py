@@ -34,7 +34,9 @@ def block_errors(t: np.ndarray, measured: np.ndarray, est: np.ndarray, block_s: 
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per block of ``block_s`` seconds: centre time (s), bias and RMS of ``est - measured``
     (N) over the block's finite rows; blocks without one are left out."""
-    edges = np.arange(t[0], t[-1] + block_s, block_s)
+    if len(t) == 0:
+        return np.empty(0), np.empty(0), np.empty(0)
+    edges = np.arange(t.min(), t.max() + block_s, block_s)  # by value: t may restart per run
     idx = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, max(len(edges) - 1, 0))
     err = est - measured
     ok = np.isfinite(err)
@@ -60,7 +62,7 @@ def estimate_vs_measured(path: str | Path, t: np.ndarray, measured: np.ndarray,
     """
     t = np.asarray(t, dtype=np.float64)
     measured = np.asarray(measured, dtype=np.float64)
-    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    span = float(t.max() - t.min()) if len(t) > 1 else 0.0
     zoom = span > ZOOM_AFTER_S
     heights = [3.0, 3.0, 1.8] if zoom else [3.0, 1.8]
     fig, axes = plt.subplots(len(heights), 1, figsize=(11, 1.5 * sum(heights)),
@@ -90,8 +92,8 @@ def estimate_vs_measured(path: str | Path, t: np.ndarray, measured: np.ndarray,
     ax_err.set_ylabel(f"error per {block_s:.3g} s (N)")
     if zoom:
         ax_zoom = axes[1]
-        centre = worst if worst is not None else float(t[0]) + ZOOM_S / 2
-        lo = min(max(float(t[0]), centre - ZOOM_S / 2), float(t[-1]) - ZOOM_S)
+        centre = worst if worst is not None else float(t.min()) + ZOOM_S / 2
+        lo = min(max(float(t.min()), centre - ZOOM_S / 2), float(t.max()) - ZOOM_S)
         sel = (t >= lo) & (t <= lo + ZOOM_S)
         ax_zoom.plot(t[sel], measured[sel], color="black", lw=0.8)
         for k, est in enumerate(estimates.values()):

@@ -18,6 +18,7 @@ def test_block_errors_give_each_blocks_bias_and_rms_and_skip_empty_blocks() -> N
     np.testing.assert_allclose(centre, [0.5, 2.5, 3.5])
     np.testing.assert_allclose(bias, [1.0, -3.0, -3.0])
     np.testing.assert_allclose(rms, [1.0, 3.0, 3.0])
+    assert all(len(a) == 0 for a in block_errors(t[:0], measured[:0], est[:0], 1.0))
     # A drift shows as a bias that grows block by block.
     _, bias, _ = block_errors(t, measured, 0.5 * t, block_s=1.0)
     assert np.all(np.diff(bias) > 0)
