@@ -37,9 +37,7 @@ def _driver_binary() -> str:
 
 def driver_session(model: Path, out: Path, duration: float = 10.0) -> dict:
     """Run the driver against the simulator with ``model`` inside; returns the estimate's scores."""
-    import matplotlib.pyplot as plt
-
-    from grf_train.plots import save_figure
+    from grf_train.plots import estimate_vs_measured
 
     exe = _driver_binary()
     out.mkdir(parents=True, exist_ok=True)
@@ -67,15 +65,10 @@ def driver_session(model: Path, out: Path, duration: float = 10.0) -> dict:
     err = est[ok] - truth[ok]
     rmse = float(np.sqrt(np.mean(err**2)))
     r2 = float(1.0 - np.sum(err**2) / np.sum((truth[ok] - truth[ok].mean()) ** 2))
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    ax.plot(data["t"], truth, label="simulated GRF", lw=1)
-    ax.plot(data["t"], est, label="stage-1 estimate (in the loop)", lw=1)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("GRF (N)")
-    ax.set_title("leg-driver run --sim: estimate vs simulated GRF (undeclared knee friction)")
-    ax.legend()
-    fig.tight_layout()
-    plot = save_figure(fig, out / "driver-run.png")
+    plot = estimate_vs_measured(
+        out / "driver-run.png", data["t"][ok], truth[ok], {"stage-1 estimate (in the loop)": est[ok]},
+        f"leg-driver run --sim: estimate vs simulated GRF (undeclared knee friction): "
+        f"RMSE {rmse:.3g} N", measured_label="simulated GRF")
     return {"rmse": rmse, "r2": r2, "n": int(ok.sum()), "csv": str(csv), "plot": plot,
             "stats": stats}
 

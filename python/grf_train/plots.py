@@ -51,7 +51,7 @@ def block_errors(t: np.ndarray, measured: np.ndarray, est: np.ndarray, block_s: 
 def estimate_vs_measured(path: str | Path, t: np.ndarray, measured: np.ndarray,
                          estimates: dict[str, np.ndarray], title: str,
                          spans: list[tuple[float, float, str]] | None = None,
-                         max_points: int = 20000) -> str:
+                         max_points: int = 20000, measured_label: str = "measured") -> str:
     """GRF over time (s): the measured curve and one or more estimates (N), as PNG.
 
     Below it, the last estimate's error per block of time (bias as a line, RMS dashed), so a
@@ -69,7 +69,7 @@ def estimate_vs_measured(path: str | Path, t: np.ndarray, measured: np.ndarray,
                              gridspec_kw={"height_ratios": heights})
     ax, ax_err = axes[0], axes[-1]
     step = max(1, len(t) // max_points)
-    ax.plot(t[::step], measured[::step], color="black", lw=0.8, label="measured")
+    ax.plot(t[::step], measured[::step], color="black", lw=0.8, label=measured_label)
     for k, (name, est) in enumerate(estimates.items()):
         ax.plot(t[::step], np.asarray(est)[::step], lw=0.7, color=COLOURS[k % len(COLOURS)],
                 label=name, alpha=0.85)
