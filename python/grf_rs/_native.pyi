@@ -4,7 +4,7 @@
 
 from collections.abc import Mapping, Sequence
 from os import PathLike
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
@@ -16,6 +16,28 @@ _Columns = dict[str, _Array]
 #: A trajectory dict (``{"kind": "sine" | "cubic" | "hold" | "sequence", ...}``, SI units).
 _Trajectory = Mapping[str, Any]
 
+__all__ = [
+    "Robot",
+    "ik",
+    "hip_height",
+    "joint_view",
+    "momentum_view",
+    "torque_to_grf",
+    "effect_names",
+    "simulate",
+    "simulate_reference",
+    "simulation_plan",
+    "trajectory_set",
+    "TRAJECTORY_SETS",
+    "SIM_COLUMNS",
+    "REST_START",
+    "read_log",
+    "write_log",
+    "log_columns",
+    "Estimator",
+    "Observer",
+]
+
 #: Phase of a sine that starts at rest at its top, rad.
 REST_START: float
 #: Columns `simulate` returns, in order.
@@ -23,6 +45,7 @@ SIM_COLUMNS: list[str]
 #: Names of the trajectory sets: sine-grid, random, cubic, mix.
 TRAJECTORY_SETS: list[str]
 
+@final
 class Robot:
     """A 2-DoF leg on a vertical guide; made with `load`, `seed`, `authors`, `from_toml`,
     `from_toml_str` or `from_urdf` (not constructed directly)."""
@@ -82,10 +105,11 @@ class Robot:
     @property
     def active_effects(self) -> dict[str, float]: ...
 
+@final
 class Estimator:
     """The two-stage estimator of a `grf-mlp/1` file (stage 1, bridge or both)."""
 
-    def __init__(self, path: _Path, bridge: _Path | None = None) -> None: ...
+    def __new__(cls, path: _Path, bridge: _Path | None = None) -> Estimator: ...
     def update(self, q1: float, q2: float, dq1: float, dq2: float, tau1: float,
                tau2: float) -> tuple[float, float, bool]:
         """One tick: `(stage1, bridged, valid)`, N."""
@@ -111,10 +135,11 @@ class Estimator:
     @property
     def metadata(self) -> dict[str, str]: ...
 
+@final
 class Observer:
     """`Observer("smo" | "momentum", robot, **gains)`."""
 
-    def __init__(self, kind: str, robot: Robot | str | Any, **gains: float) -> None: ...
+    def __new__(cls, kind: str, robot: Robot | str | Any, **gains: float) -> Observer: ...
     def update(self, q1: float, q2: float, dq1: float, dq2: float, tau1: float,
                tau2: float) -> tuple[float, float, bool]: ...
     def reset(self) -> None: ...

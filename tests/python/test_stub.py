@@ -1,10 +1,13 @@
 """The type stub python/grf_rs/_native.pyi matches the built extension: the same public names,
-and for every function and method the same parameters as its signature in the module."""
+for every function and method the same parameters as its signature in the module, and mypy's
+stubtest (which imports the module and compares kinds, defaults and classes) finds no issue."""
 
 from __future__ import annotations
 
 import ast
 import inspect
+import subprocess
+import sys
 from pathlib import Path
 
 import grf_rs._native as native
@@ -19,7 +22,7 @@ def _stub_params(fn: ast.FunctionDef) -> list[str]:
         names.append("*" + a.vararg.arg)
     if a.kwarg:
         names.append("**" + a.kwarg.arg)
-    return [n for n in names if n != "self"]
+    return [n for n in names if n not in ("self", "cls")]
 
 
 def _module_params(obj: object) -> list[str] | None:
@@ -62,7 +65,7 @@ def test_stub_names_the_modules_public_api_and_nothing_else() -> None:
             continue
         cls = getattr(native, name)
         real = {m for m in dir(cls) if not m.startswith("_")}
-        assert set(members) - {"__init__"} == real, name
+        assert set(members) - {"__new__"} == real, name
 
 
 def test_stub_parameters_match_the_signatures() -> None:
@@ -74,7 +77,7 @@ def test_stub_parameters_match_the_signatures() -> None:
             pairs.append((name, entry, obj))
         elif isinstance(entry, dict):
             for member, fn in entry.items():
-                target = obj if member == "__init__" else getattr(obj, member)
+                target = obj if member == "__new__" else getattr(obj, member)
                 pairs.append((f"{name}.{member}", fn, target))
         for label, fn, target in pairs:
             params = _module_params(target)
@@ -83,3 +86,10 @@ def test_stub_parameters_match_the_signatures() -> None:
             assert _stub_params(fn) == params, label
             checked += 1
     assert checked >= 30
+
+
+def test_mypy_stubtest_finds_the_stub_consistent_with_the_module(tmp_path: Path) -> None:
+    # Run outside the repository, so no project configuration is picked up.
+    r = subprocess.run([sys.executable, "-m", "mypy.stubtest", "grf_rs._native"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
