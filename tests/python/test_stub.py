@@ -29,9 +29,7 @@ def _module_params(obj: object) -> list[str] | None:
     text = getattr(obj, "__text_signature__", None)
     if not text:
         return None
-    sig = inspect.Signature.from_callable(obj) if callable(obj) else None
-    if sig is None:
-        return None
+    sig = inspect.Signature.from_callable(obj)  # type: ignore[arg-type]
     out = []
     for p in sig.parameters.values():
         if p.name in ("self", "$self"):

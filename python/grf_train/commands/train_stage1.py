@@ -374,7 +374,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-rows {args.max_rows}: zero (all rows) or positive")
     t_start = time.perf_counter()
     resolve_profile(args)
-    config_from_args(args).check()  # before the data is read, not after
+    cfg = config_from_args(args).check()  # before the data is read, not after
     if not 0.0 <= args.others_weight <= 1.0:
         raise ValueError(f"--others-weight {args.others_weight}: expected 0..1")
     torch.set_num_threads(max(1, args.threads))
@@ -403,7 +403,6 @@ def run(args: argparse.Namespace) -> int:
             i_tr = i_tr[keep[i_tr]]
         if not keep[i_tr].any() or len(i_va) == 0:
             raise ValueError(f"--train-on {args.train_on}: no rows left (needs a contact column)")
-    cfg = config_from_args(args)
     xt = torch.tensor(x, dtype=torch.float32)
     # With a prior the network learns the residual y - prior(x); predictions add it back.
     base = prior.numpy(x) if prior is not None else np.zeros(len(y))
