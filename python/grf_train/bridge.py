@@ -73,6 +73,21 @@ members 0.701 / 0.986, 613 ns; 2 x 16 0.733 / 0.969, 669 ns; 3 x 12 0.807 / 0.95
 default's, inside the seed spread, so no shape is adopted for accuracy. A 3 x 16 ensemble would
 cost 120 ns per update for a validation gain that the later test part does not show.
 
+Ensemble size: 8 members (it was 4). Averaging seeds lowers only the variance part of the
+error, so the expected MSE of a K-member average falls with K towards its bias part; the
+question was the price. Measured on 16 single networks of this recipe, seeds 100-115 trained
+before the validation part and scored on it, and seeds 0-15 trained before the test part and
+scored on it (disjoint groups, MSE in N^2): validation, 4 members 0.704-0.850 (mean 0.751),
+8 members 0.749 / 0.709, all 16 0.718; test, single networks 1.074 on average, 4 members
+1.003 (seeds 0-3, the former default), 0.964, 0.935, 0.981, 6 members 0.966 / 0.938,
+8 members 0.961 / 0.944, all 16 0.944. The two-stage update with the results' stage 1 on a
+2-core AMD Zen 3 host (``grf-infer bench``, the fastest batch mean of each run, 3-8
+alternating runs each): 880-955 ns with 4 members, 1010-1050 ns with 6, 1125-1225 ns with 8.
+Eight members of 3 x 8 keep the old cost (905-925 ns; test 0.933 / 0.943) but lose on the
+validation part (all 16: 0.838 against 0.718) and leave the issue's 6 x 8 member shape, so
+the shape stays.
+``--ensemble 4`` gives the faster, noisier bridge.
+
 On the test part the model over-estimates at high force and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
 -0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit
 per motion gives 0.336, 0.319, 0.324, 0.300, 0.296 for the 4 s motions at 0.47 Hz starting at
@@ -109,7 +124,7 @@ class BridgeRecipe:
     weight_decay: float = 1e-2
     batch: int = 256
     schedule: str = "onecycle"
-    ensemble: int = 4
+    ensemble: int = 8  # members averaged (see the module doc: ensemble size)
     validation: bool = False  # hold out a contiguous part for early stopping (costs data)
     skip: str = "linear"  # linear | none: learn the residual of g ~ a x(t) + b
     drop_head: float = 0.15  # leave out the rows before a rest near this fraction (0: none)

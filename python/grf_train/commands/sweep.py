@@ -441,10 +441,14 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
             f"| {r['interval_ms']} | {r['count']} | {(r['count'] - 1) * r['interval_ms']} | "
             f"{r['mse']:.4g} | {r['r2']:.4f} | {r['train_s']:.0f} | {r['paper_mse'] or '-'} |\n"
             for r in rows)
+        from grf_train.bridge import BridgeRecipe
+
+        d = BridgeRecipe()
         note = ("\nMSE on the contiguous held-out part (last ~22 % of the rows, cut in a rest "
                 "period), default bridge recipe (the oldest rows left out, as in train-bridge) "
-                "with one seed per cell; the deployed default averages 4 and uses a 40 x 5 ms "
-                "window, which is not a cell of this grid (grf_train.bridge says why).\n")
+                f"with one seed per cell; the deployed default averages {d.ensemble} and uses a "
+                f"{d.count} x {d.interval_ms} ms window, which is not a cell of this grid "
+                "(grf_train.bridge says why).\n")
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
