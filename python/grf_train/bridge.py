@@ -81,12 +81,12 @@ scored on it (disjoint groups, MSE in N^2): validation, 4 members 0.704-0.850 (m
 8 members 0.749 / 0.709, all 16 0.718; test, single networks 1.074 on average, 4 members
 1.003 (seeds 0-3, the former default), 0.964, 0.935, 0.981, 6 members 0.966 / 0.938,
 8 members 0.961 / 0.944, all 16 0.944. The two-stage update with the results' stage 1 on a
-2-core AMD Zen 3 host (``grf-infer bench``, the fastest batch mean of each run, 3-8
-alternating runs each): 880-955 ns with 4 members, 1010-1050 ns with 6, 1125-1225 ns with 8.
-Eight members of 3 x 8 keep the old cost (905-925 ns; test 0.933 / 0.943) but lose on the
-validation part (all 16: 0.838 against 0.718) and leave the issue's 6 x 8 member shape, so
-the shape stays.
-``--ensemble 4`` gives the faster, noisier bridge.
+2-core AMD Zen 3 host (``grf-infer bench``, the fastest batch mean of each alternating run):
+880-955 ns with 4 members (7 of 8 runs; the other gave 1245 ns), 1011-1049 ns with 6 (3
+runs), 1127-1225 ns with 8 (8 runs). Eight members of 3 x 8 keep the old cost (905-924 ns, 5
+runs; test 0.933 / 0.943) but lose on the validation part (all 16: 0.838 against 0.718) and
+leave the issue's 6 x 8 member shape, so the shape stays. ``--ensemble 4`` gives the faster,
+noisier bridge.
 
 On the test part the model over-estimates at high force and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
 -0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit
