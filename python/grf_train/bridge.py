@@ -412,15 +412,17 @@ def random_split(n: int, seed: int, fractions: tuple[float, float] = (0.8, 0.1)
 
 
 def seed_spread(x: np.ndarray, y: np.ndarray, recipe: BridgeRecipe, members: int = 16,
-                group: int = 4, first_seed: int = 100, jobs: int = 1) -> dict:
+                group: int | None = None, first_seed: int = 100, jobs: int = 1) -> dict:
     """How much the contiguous test MSE moves with the seeds alone (N^2).
 
     Trains ``members`` single networks of ``recipe`` (seeds ``first_seed``...) on the contiguous
     training part (the same cuts as ``train-bridge``, no validation part) and scores on the test
-    part: each single network, disjoint averages of ``group`` of them (the deployed ensemble's
-    size), and the average of all. Returns those MSEs and the wall time.
+    part: each single network, disjoint averages of ``group`` of them (default
+    ``recipe.ensemble``, the deployed ensemble's size), and the average of all. Returns those
+    MSEs and the wall time.
     """
     t0 = time.perf_counter()
+    group = recipe.ensemble if group is None else group
     c1, c2 = contiguous_cuts(x)
     h0 = head_cut(x, recipe.drop_head, c1)
     w_tr, t_tr, _ = windows(x, y, [(h0, c2)], recipe.count, recipe.interval_ms)

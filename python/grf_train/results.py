@@ -166,9 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     spread_path = bdir / "seed-spread.json"
     if not _cached(spread_path, args.force):
         print("$ bridge seed spread (16 single networks on the contiguous split)", flush=True)
-        recipe = BridgeRecipe()
-        spread_path.write_text(json.dumps(seed_spread(
-            *real, recipe, group=recipe.ensemble)) + "\n")
+        spread_path.write_text(json.dumps(seed_spread(*real, BridgeRecipe())) + "\n")
     br["seed_spread"] = json.loads(spread_path.read_text())
     br["rest_drift"] = rest_drift(*real)
     br["gate"] = gate_check(bdir / "bridge.safetensors", real[0])

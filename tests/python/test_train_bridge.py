@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -143,6 +144,9 @@ def test_seed_spread_scores_singles_groups_and_their_average() -> None:
     # the average of networks never scores worse than their mean score (Jensen)
     assert sp["all"] <= float(np.mean(sp["single"])) + 1e-12
     assert all(g <= max(sp["single"]) for g in sp["groups"])
+    # without a group size, the groups are the recipe's ensemble size
+    by_recipe = seed_spread(x, y, replace(recipe, ensemble=2), members=4)
+    assert by_recipe["group"] == 2 and by_recipe["groups"] == sp["groups"]
 
 
 def test_stance_gate_trains_on_stance_windows_and_both_engines_pass_stage1_through(
