@@ -80,13 +80,16 @@ before the validation part and scored on it, and seeds 0-15 trained before the t
 scored on it (disjoint groups, MSE in N^2): validation, 4 members 0.704-0.850 (mean 0.751),
 8 members 0.749 / 0.709, all 16 0.718; test, single networks 1.074 on average, 4 members
 1.003 (seeds 0-3, the former default), 0.964, 0.935, 0.981, 6 members 0.966 / 0.938,
-8 members 0.961 / 0.944, all 16 0.944. The two-stage update with the results' stage 1 on a
-2-core AMD Zen 3 host (``grf-infer bench``, the fastest batch mean of each alternating run):
-880-955 ns with 4 members (7 of 8 runs; the other gave 1245 ns), 1011-1049 ns with 6 (3
-runs), 1127-1225 ns with 8 (8 runs). Eight members of 3 x 8 keep the old cost (905-924 ns, 5
-runs; test 0.933 / 0.943) but lose on the validation part (all 16: 0.838 against 0.718) and
-leave the issue's 6 x 8 member shape, so the shape stays. ``--ensemble 4`` gives the faster,
-noisier bridge.
+8 members 0.961 / 0.944, all 16 0.944. The price, first measured on a 2-core AMD Zen 3 host
+(two-stage update with the results' stage 1, ``grf-infer bench``, the fastest batch mean of
+each alternating run): 880-955 ns with 4 members, 1011-1049 ns with 6, 1127-1225 ns with 8.
+Since then grf-infer runs eight members of at most 8 units one per SIMD lane
+(``grf_infer::lanes``), and 8 members cost about what 4 do: on the same kind of host, medians
+of alternating runs, the 8-member bridge alone 333-340 ns (the chunked kernels 531-542 ns in
+the same runs), the update 941-958 ns against 875-924 ns with a 4-member bridge of this
+shape (random weights). More than 8 members leave the lanes. Eight members of 3 x 8 (test 0.933 / 0.943) lost on the
+validation part (all 16: 0.838 against 0.718) and leave the issue's 6 x 8 member shape, so the
+shape stays. ``--ensemble 4`` gives a noisier bridge.
 
 On the test part the model over-estimates at high force and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
 -0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit

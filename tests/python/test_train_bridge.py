@@ -102,6 +102,38 @@ def test_skip_recipe_trains_and_runs_in_the_engine(tmp_path: Path) -> None:
     assert np.max(np.abs(rust[span:] - pred)) < 1e-4
 
 
+def test_default_shaped_ensemble_runs_in_the_engine_as_in_torch(tmp_path: Path) -> None:
+    """Eight members of 6 x 8 swish plus the skip's pair: the shape grf-infer evaluates one
+    member per SIMD lane (``grf_infer::lanes``) must give torch's numbers."""
+    grf_rs = pytest.importorskip("grf_rs")
+    if not hasattr(grf_rs, "Estimator"):
+        pytest.skip("grf_rs built without Estimator")
+    count, interval = 40, 5
+    members = []
+    for seed in range(8):
+        torch.manual_seed(seed)
+        m = MLP(count, [8] * 6, "swish")
+        m.set_normalisation(torch.randn(200, count) * 5 + 44, torch.randn(200) * 3 + 38)
+        members.append(m)
+    model = add_linear_skip(ensemble(members), (0.35, 22.0), centre=37.0)
+    assert model.hidden == [66] * 6
+    x, y = _series(3000)
+    w, t, _ = windows(x, y, [(0, len(x))], count, interval)
+    _, pred = evaluate_windows(model, w, t)
+    spec = {"count": count, "interval_ms": interval, "period_ms": 1}
+    path = weights.save_model(tmp_path / "b.safetensors", bridge=to_format(model),
+                              bridge_features=spec, force=True)
+    rust = grf_rs.Estimator(str(path)).bridge_series(x)
+    span = (count - 1) * interval
+    assert np.max(np.abs(rust[span:] - pred)) < 1e-4
+    # the members matter: one member's output weights zeroed moves the estimate
+    with torch.no_grad():
+        members[3].layers[-1].weight.zero_()
+    _, moved = evaluate_windows(add_linear_skip(ensemble(members), (0.35, 22.0), centre=37.0),
+                                w, t)
+    assert np.max(np.abs(moved - pred)) > 1e-3
+
+
 def _moves_and_rests(seconds: int, drift_per_s: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """1 kHz stage-1 series: 2 s sine moves between 1.5 s rests at varying levels, and a
     measured force ``0.4 x + 20`` that drifts by ``drift_per_s``."""

@@ -1,5 +1,6 @@
-//! Criterion benchmarks: stage 1, bridge and the full update with the paper's architectures
-//! (random weights; `grf-infer bench --model M1.safetensors` uses the authors' weights).
+//! Criterion benchmarks: stage 1, bridge and the full update with the paper's architectures,
+//! and the default ensemble bridge's shape in its two kernels (random weights;
+//! `grf-infer bench --model M1.safetensors` uses the authors' weights).
 
 use std::hint::black_box;
 
@@ -40,6 +41,27 @@ fn benches(c: &mut Criterion) {
             black_box(b.mlp.run())
         })
     });
+    // The default bridge's shape: 8 members of 6 x 8 plus the skip's pair, 40 inputs.
+    let mut ens = Mlp::random_ensemble(40, 8, &[8; 6], 2, Activation::Swish, 3).unwrap();
+    let x3: Vec<f32> = (0..40).map(|j| 40.0 + j as f32 * 0.1).collect();
+    for (name, lanes) in [
+        (
+            "ensemble bridge forward (40-66x6-1, 8 members in lanes)",
+            true,
+        ),
+        (
+            "ensemble bridge forward (40-66x6-1, chunked kernels)",
+            false,
+        ),
+    ] {
+        ens.set_lane_kernel(lanes);
+        c.bench_function(name, |bench| {
+            bench.iter(|| {
+                ens.input_mut().copy_from_slice(black_box(&x3));
+                black_box(ens.run())
+            })
+        });
+    }
     let states = demo_states(4096);
     let mut est = TwoStageEstimator::from_parts(s1, Some(b)).unwrap();
     let mut k = 0usize;

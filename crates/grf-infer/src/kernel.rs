@@ -18,9 +18,63 @@
 //! Compact storage matters beyond the multiply-adds saved: the two stages run back to back every
 //! tick, and a dense 4-member bridge (34 KB) next to stage 1 (32 KB) overflows a 48 KB L1 data
 //! cache, so every update reloaded weights from L2 (about 250 ns of a 900 ns update, measured on
-//! a 2-core AVX-512 machine); compact, that bridge takes 12 KB.
+//! a 2-core AVX-512 machine); compact, that bridge takes 12 KB. An ensemble of eight narrow
+//! members goes further: [`crate::lanes`] runs it one member per SIMD lane, with these
+//! kernels as its reference and its fallback.
+//!
+//! Every weight, bias and activation buffer starts on a 64-byte boundary (`Aligned`), so no
+//! 8-value load or store crosses a cache line and the speed does not depend on where the
+//! allocator put a buffer (on a 2-core AMD Zen 3 host, stage 1 went from 450-490 to 405-435 ns,
+//! medians of three alternating `grf-infer bench` runs).
 
 use crate::act::Activation;
+
+/// One 64-byte cache line of f32 values (the alignment unit of [`Aligned`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+struct Line([f32; 16]);
+
+/// A fixed-length f32 buffer starting on a 64-byte boundary: no 32-byte load or store of the
+/// kernels at a multiple of 8 values crosses a cache line, and the layout (hence the speed)
+/// does not depend on where the allocator put the buffer.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Aligned {
+    lines: Vec<Line>,
+    len: usize,
+}
+
+impl Aligned {
+    /// `len` zeros.
+    pub(crate) fn zeros(len: usize) -> Aligned {
+        Aligned {
+            lines: vec![Line([0.0; 16]); len.div_ceil(16)],
+            len,
+        }
+    }
+
+    /// A copy of `v`.
+    pub(crate) fn from_slice(v: &[f32]) -> Aligned {
+        let mut a = Aligned::zeros(v.len());
+        a.copy_from_slice(v);
+        a
+    }
+}
+
+impl std::ops::Deref for Aligned {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        // SAFETY: `Line` is `repr(C)` over `[f32; 16]` (size 64, no padding), so the lines are
+        // `16 * lines.len() >= len` contiguous, initialised f32 values.
+        unsafe { std::slice::from_raw_parts(self.lines.as_ptr().cast::<f32>(), self.len) }
+    }
+}
+
+impl std::ops::DerefMut for Aligned {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        // SAFETY: as in `deref`, with unique access through `&mut self`.
+        unsafe { std::slice::from_raw_parts_mut(self.lines.as_mut_ptr().cast::<f32>(), self.len) }
+    }
+}
 
 /// Storage of one layer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,9 +96,9 @@ pub(crate) struct Layer {
     pub kind: Kind,
     /// `Cols`: `in_dim * out_pad` (dense) or, when `sparse`, chunk `c`'s rows of 8 weights for
     /// the inputs of `spans[c]` from `starts[c]` on; `Dot`: `in_pad`.
-    pub w: Vec<f32>,
+    pub w: Aligned,
     /// `out_pad` entries (zero padding).
-    pub b: Vec<f32>,
+    pub b: Aligned,
     /// `Cols`: per chunk of 8 outputs, the inputs `[lo, hi)` holding its nonzero weights
     /// (`(0, 0)` for a chunk of zeros); `Dot`: empty.
     pub spans: Vec<(usize, usize)>,
@@ -76,8 +130,8 @@ impl Layer {
                 in_pad,
                 out_pad,
                 kind: Kind::Dot,
-                w: row,
-                b: bias,
+                w: Aligned::from_slice(&row),
+                b: Aligned::from_slice(&bias),
                 spans: Vec::new(),
                 sparse: false,
                 starts: Vec::new(),
@@ -123,8 +177,8 @@ impl Layer {
                 in_pad,
                 out_pad,
                 kind: Kind::Cols,
-                w,
-                b: bias,
+                w: Aligned::from_slice(&w),
+                b: Aligned::from_slice(&bias),
                 sparse,
                 spans,
                 starts,
@@ -233,6 +287,9 @@ pub(crate) fn forward(
         _ => portable::forward(layers, act, a, b),
     }
 }
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx2::act8;
 
 mod portable {
     use super::{Kind, Layer};
@@ -530,13 +587,21 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     fn exp_scaled8(x: __m256, k: f32) -> __m256 {
+        let (p, scale) = exp_parts8(x, k);
+        _mm256_mul_ps(p, scale)
+    }
+
+    /// `e^(k x)` as its two factors `(2^f, 2^n)`, for `|k x| <= 87` (as `exp_scaled8`).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn exp_parts8(x: __m256, k: f32) -> (__m256, __m256) {
         let kl = _mm256_set1_ps(k * LOG2E);
         let magic = _mm256_set1_ps(ROUND_MAGIC);
         let tm = _mm256_fmadd_ps(x, kl, magic);
         let n = _mm256_sub_ps(tm, magic);
         let f = _mm256_fmsub_ps(x, kl, n);
         let scale = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_castps_si256(tm)));
-        _mm256_mul_ps(exp2_poly8(f), scale)
+        (exp2_poly8(f), scale)
     }
 
     /// Swish on 8 lanes: `x / (1 + e^-x)`, `max(x, 0)` where `|x| > 87` (blend, off the
@@ -547,15 +612,17 @@ mod avx2 {
         let sign = _mm256_set1_ps(-0.0);
         let big =
             _mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_andnot_ps(sign, x), _mm256_set1_ps(SWISH_LINEAR));
-        let e = exp_scaled8(x, -1.0);
-        let s = _mm256_div_ps(x, _mm256_add_ps(_mm256_set1_ps(1.0), e));
+        // 1 + e^-x as one fused multiply-add of the polynomial and the power of two (one
+        // rounding and one step less on the critical path than multiply, then add).
+        let (p, scale) = exp_parts8(x, -1.0);
+        let s = _mm256_div_ps(x, _mm256_fmadd_ps(p, scale, _mm256_set1_ps(1.0)));
         _mm256_blendv_ps(s, _mm256_max_ps(_mm256_setzero_ps(), x), big)
     }
 
     /// `act` on 8 lanes (`None`: unchanged).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) fn act8(act: Option<Activation>, x: __m256) -> __m256 {
+    pub(crate) fn act8(act: Option<Activation>, x: __m256) -> __m256 {
         let one = _mm256_set1_ps(1.0);
         let sign = _mm256_set1_ps(-0.0);
         match act {
@@ -727,8 +794,8 @@ mod avx512 {
         let f4 = _mm512_mul_ps(f2, f2);
         let d = _mm512_fmadd_ps(c(6), f2, d);
         let ab = _mm512_fmadd_ps(b, f2, a);
-        let e = _mm512_mul_ps(_mm512_fmadd_ps(d, f4, ab), scale);
-        let s = _mm512_div_ps(x, _mm512_add_ps(_mm512_set1_ps(1.0), e));
+        let p = _mm512_fmadd_ps(d, f4, ab);
+        let s = _mm512_div_ps(x, _mm512_fmadd_ps(p, scale, _mm512_set1_ps(1.0)));
         _mm512_mask_blend_ps(big, s, _mm512_max_ps(_mm512_setzero_ps(), x))
     }
 

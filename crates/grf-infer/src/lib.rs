@@ -2,7 +2,8 @@
 //! trained in torch (format `grf-mlp/1`, see `docs/weights-format.md`).
 //!
 //! - [`Mlp`]: the f32 engine (column-major padded weights, AVX2+FMA kernels behind runtime
-//!   detection with a portable fallback, a fast swish with a tested error bound).
+//!   detection with a portable fallback, a fast swish with a tested error bound); averaged
+//!   ensembles of eight narrow members run one member per SIMD lane ([`lanes`]).
 //! - [`ModelFile`]: the loader (typed [`LoadError`]s, never panics on bad bytes).
 //! - [`TwoStageEstimator`]: stage 1 on joint-state histories plus the optional Sim2Real bridge,
 //!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules.
@@ -19,6 +20,7 @@ pub mod error;
 pub mod estimate;
 pub mod features;
 pub mod kernel;
+pub mod lanes;
 pub mod mlp;
 pub mod model;
 pub mod prior;

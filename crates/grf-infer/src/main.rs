@@ -150,6 +150,23 @@ fn bench(
         batches,
         per_batch,
     );
+    // An ensemble bridge runs one member per SIMD lane; the chunked kernels' time for the
+    // same network, measured in the same run, shows what the lanes give.
+    let lane_members = b.mlp.lane_members();
+    let t_bc = (lane_members > 0).then(|| {
+        b.mlp.set_lane_kernel(false);
+        let t = time_per_call(
+            |k| {
+                let r = &rows2[k % rows2.len()];
+                b.mlp.input_mut().copy_from_slice(r);
+                black_box(b.mlp.run());
+            },
+            batches,
+            per_batch,
+        );
+        b.mlp.set_lane_kernel(true);
+        t
+    });
     let s1_sizes = s1.mlp.sizes().to_vec();
     let b_sizes = b.mlp.sizes().to_vec();
     let (s1_macs, b_macs) = (s1.mlp.macs(), b.mlp.macs());
@@ -164,7 +181,10 @@ fn bench(
             "bridge_ns": t_b.median_ns, "bridge_p99_ns": t_b.p99_ns,
             "update_ns": t_u.median_ns, "update_p99_ns": t_u.p99_ns,
             "update_stage1_only_ns": t_u1.median_ns, "update_stage1_only_p99_ns": t_u1.p99_ns,
+            "bridge_chunked_ns": t_bc.map(|t| t.median_ns),
+            "bridge_lane_members": lane_members,
             "detail": {"stage1": timing_json(&t_s1), "bridge": timing_json(&t_b),
+                       "bridge_chunked": t_bc.as_ref().map(timing_json),
                        "update": timing_json(&t_u), "update_stage1_only": timing_json(&t_u1)},
             "isa": want.name(), "model": source, "bridge_model": bridge_source,
             "stage1_sizes": s1_sizes, "bridge_sizes": b_sizes,
@@ -180,14 +200,21 @@ fn bench(
         );
         println!("  stage 1 {:?}: {} MACs", s1_sizes, s1_macs);
         println!("  bridge  {:?}: {} MACs", b_sizes, b_macs);
+        if lane_members > 0 {
+            println!("  bridge: an ensemble, {lane_members} members run one per SIMD lane");
+        }
+        let chunked = t_bc.map(|t| ("bridge, chunked kernels", t));
         for (name, t) in [
             ("stage 1", t_s1),
             ("bridge", t_b),
             ("update (stage 1 only)", t_u1),
             ("update (both stages)", t_u),
-        ] {
+        ]
+        .into_iter()
+        .chain(chunked)
+        {
             println!(
-                "  {name:<22} median {:8.1} ns   p99 {:8.1} ns",
+                "  {name:<24} median {:8.1} ns   p99 {:8.1} ns",
                 t.median_ns, t.p99_ns
             );
         }
@@ -208,7 +235,7 @@ fn info(path: PathBuf) -> Result<()> {
     let b = m.bridge.as_ref().map(|b| {
         json!({"sizes": b.mlp.sizes(), "activation": b.mlp.activation().name(),
                "count": b.features.count, "step_ticks": b.features.step,
-               "period_ms": b.features.period_ms})
+               "period_ms": b.features.period_ms, "lane_members": b.mlp.lane_members()})
     });
     println!(
         "{}",

@@ -2,7 +2,8 @@
 
 use crate::act::Activation;
 use crate::error::LoadError;
-use crate::kernel::{self, Isa, Layer, pad8};
+use crate::kernel::{self, Aligned, Isa, Layer, pad8};
+use crate::lanes::{LANES, Lanes};
 
 /// Upper bound on any layer width (inputs or outputs); larger networks are rejected at load.
 pub const MAX_WIDTH: usize = 4096;
@@ -33,9 +34,13 @@ pub struct Mlp {
     act: Activation,
     in_norm: Option<(Vec<f32>, Vec<f32>)>,
     out_norm: Option<(f32, f32)>,
-    a: Vec<f32>,
-    b: Vec<f32>,
+    a: Aligned,
+    b: Aligned,
     isa: Isa,
+    /// The one-member-per-lane layout, when the network is such an ensemble ([`crate::lanes`]).
+    lanes: Option<Lanes>,
+    /// Whether the forward pass uses `lanes` (on CPUs with AVX2 and FMA).
+    use_lanes: bool,
 }
 
 fn check_finite(name: &str, v: &[f32]) -> Result<(), LoadError> {
@@ -148,6 +153,7 @@ impl Mlp {
             check_finite(&format!("{stage}.norm.out_mean"), &[m])?;
             check_std(&format!("{stage}.norm.out_std"), &[s])?;
         }
+        let lanes = Lanes::detect(linears);
         let width = layers
             .iter()
             .map(|l| l.in_pad.max(l.out_pad))
@@ -159,29 +165,34 @@ impl Mlp {
             act,
             in_norm,
             out_norm,
-            a: vec![0.0; width],
-            b: vec![0.0; width],
+            a: Aligned::zeros(width),
+            b: Aligned::zeros(width),
             isa: Isa::detect(),
+            use_lanes: lanes.is_some(),
+            lanes,
         })
     }
 
     /// A network of the given sizes (`[in, hidden..., 1]`) with deterministic pseudo-random
     /// weights (uniform, torch's default `nn.Linear` scale `1/sqrt(in)`); for benchmarks and tests.
     pub fn random(sizes: &[usize], act: Activation, seed: u64) -> Result<Mlp, LoadError> {
-        let mut rng = SplitMix(seed);
-        let linears: Vec<LinearSpec> = sizes
-            .windows(2)
-            .map(|w| {
-                let (i, o) = (w[0], w[1]);
-                let k = 1.0 / (i.max(1) as f32).sqrt();
-                LinearSpec {
-                    out_dim: o,
-                    in_dim: i,
-                    weight: (0..o * i).map(|_| rng.uniform() * k).collect(),
-                    bias: (0..o).map(|_| rng.uniform() * k).collect(),
-                }
-            })
-            .collect();
+        Mlp::new("random", &random_layers(sizes, seed), act, None, None)
+    }
+
+    /// An averaged-ensemble-shaped network with deterministic pseudo-random weights, laid out
+    /// as `grf_train.models.ensemble` writes one: `members` blocks of the given hidden `widths`
+    /// (one weight block per member and layer, zeros between members), plus one more block of
+    /// `extra` units per hidden layer connected only among themselves (as the two units of the
+    /// bridge's linear skip); one output. For benchmarks and tests.
+    pub fn random_ensemble(
+        n_in: usize,
+        members: usize,
+        widths: &[usize],
+        extra: usize,
+        act: Activation,
+        seed: u64,
+    ) -> Result<Mlp, LoadError> {
+        let linears = random_ensemble_layers(n_in, members, widths, extra, seed);
         Mlp::new("random", &linears, act, None, None)
     }
 
@@ -208,6 +219,23 @@ impl Mlp {
     /// The instruction set in use.
     pub fn isa(&self) -> Isa {
         self.isa
+    }
+
+    /// Members evaluated one per SIMD lane ([`crate::lanes`]): [`LANES`] when the network is
+    /// such an ensemble and the lane kernel is on, else 0. The lane kernel needs AVX2 and FMA;
+    /// with [`Isa::Portable`] the chunked kernels run instead.
+    pub fn lane_members(&self) -> usize {
+        match (&self.lanes, self.isa) {
+            (Some(_), Isa::Avx2Fma | Isa::Avx512) if self.use_lanes => LANES,
+            _ => 0,
+        }
+    }
+
+    /// Turn the lane kernel on or off (e.g. to compare with the chunked kernels); returns false
+    /// when the network is not such an ensemble.
+    pub fn set_lane_kernel(&mut self, on: bool) -> bool {
+        self.use_lanes = on && self.lanes.is_some();
+        self.lanes.is_some()
     }
 
     /// Select the instruction set (e.g. [`Isa::Portable`] to compare); returns false and keeps
@@ -247,7 +275,15 @@ impl Mlp {
         }
         let pad = pad8(n);
         self.a[n..pad].fill(0.0);
-        let y = kernel::forward(self.isa, &self.layers, self.act, &mut self.a, &mut self.b);
+        let y = match &self.lanes {
+            #[cfg(target_arch = "x86_64")]
+            Some(lanes) if self.use_lanes && matches!(self.isa, Isa::Avx2Fma | Isa::Avx512) => {
+                // SAFETY: both instruction sets are only selected after runtime detection of
+                // AVX2 and FMA; the input buffer holds in_dim values.
+                unsafe { crate::lanes::forward_avx2(lanes, self.act, self.a.as_ptr()) }
+            }
+            _ => kernel::forward(self.isa, &self.layers, self.act, &mut self.a, &mut self.b),
+        };
         match self.out_norm {
             Some((m, s)) => y * s + m,
             None => y,
@@ -262,6 +298,74 @@ impl Mlp {
         self.input_mut().copy_from_slice(x);
         Some(self.run())
     }
+}
+
+/// The layers of [`Mlp::random`] (torch layout).
+pub(crate) fn random_layers(sizes: &[usize], seed: u64) -> Vec<LinearSpec> {
+    let mut rng = SplitMix(seed);
+    sizes
+        .windows(2)
+        .map(|w| {
+            let (i, o) = (w[0], w[1]);
+            let k = 1.0 / (i.max(1) as f32).sqrt();
+            LinearSpec {
+                out_dim: o,
+                in_dim: i,
+                weight: (0..o * i).map(|_| rng.uniform() * k).collect(),
+                bias: (0..o).map(|_| rng.uniform() * k).collect(),
+            }
+        })
+        .collect()
+}
+
+/// The layers of [`Mlp::random_ensemble`] (torch layout).
+pub(crate) fn random_ensemble_layers(
+    n_in: usize,
+    members: usize,
+    widths: &[usize],
+    extra: usize,
+    seed: u64,
+) -> Vec<LinearSpec> {
+    let mut rng = SplitMix(seed);
+    let block: Vec<usize> = widths.iter().map(|w| members * w + extra).collect();
+    // The block a hidden unit of a layer of member width `w` belongs to (`members`: extra).
+    let owner = |unit: usize, w: usize| {
+        if unit < members * w {
+            unit / w
+        } else {
+            members
+        }
+    };
+    let depth = widths.len();
+    if depth == 0 {
+        return random_layers(&[n_in, 1], seed);
+    }
+    (0..=depth)
+        .map(|t| {
+            let (o, i) = match t {
+                0 => (block[0], n_in),
+                t if t == depth => (1, block[t - 1]),
+                t => (block[t], block[t - 1]),
+            };
+            let k = 2.0 / (i.max(1) as f32).sqrt();
+            let mut weight = vec![0.0f32; o * i];
+            for r in 0..o {
+                for c in 0..i {
+                    let joined =
+                        t == 0 || t == depth || owner(r, widths[t]) == owner(c, widths[t - 1]);
+                    if joined {
+                        weight[r * i + c] = rng.uniform() * k;
+                    }
+                }
+            }
+            LinearSpec {
+                out_dim: o,
+                in_dim: i,
+                weight,
+                bias: (0..o).map(|_| rng.uniform() * 0.5).collect(),
+            }
+        })
+        .collect()
 }
 
 /// SplitMix64: a tiny deterministic generator for random benchmark weights.

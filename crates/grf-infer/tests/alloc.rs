@@ -4,7 +4,9 @@ mod common;
 
 use grf_infer::alloc_probe::{CountingAllocator, allocations_in};
 use grf_infer::bench::demo_states;
-use grf_infer::{GrfEstimator, JointState, TwoStageEstimator};
+use grf_infer::{
+    Activation, BridgeFeatures, BridgeNet, GrfEstimator, JointState, Mlp, TwoStageEstimator,
+};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -21,7 +23,28 @@ fn counter_sees_allocations() {
 
 #[test]
 fn no_allocation_in_100k_updates() {
+    let est = TwoStageEstimator::from_bytes(&common::paper_file()).unwrap();
+    no_allocation_in(est);
+}
+
+#[test]
+fn no_allocation_in_100k_updates_with_an_ensemble_bridge_in_lanes() {
     let mut est = TwoStageEstimator::from_bytes(&common::paper_file()).unwrap();
+    // The default bridge's shape: 8 members of 6 x 8 plus the skip's pair, 40 x 5 ms.
+    let mlp = Mlp::random_ensemble(40, 8, &[8; 6], 2, Activation::Swish, 3).unwrap();
+    if grf_infer::Isa::Avx2Fma.supported() {
+        assert_eq!(mlp.lane_members(), 8);
+    }
+    let features = BridgeFeatures {
+        count: 40,
+        step: 5,
+        period_ms: 1,
+    };
+    est.set_bridge(Some(BridgeNet::new(mlp, features))).unwrap();
+    no_allocation_in(est);
+}
+
+fn no_allocation_in(mut est: TwoStageEstimator) {
     let mut states = demo_states(1000);
     // Exercise the bad-input path too.
     states[500].q[0] = f64::NAN;

@@ -74,7 +74,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                                    "constant"])
     parser.add_argument("--ensemble", type=int, default=d.ensemble,
                         help=f"seeds averaged into one block-diagonal network (default {d.ensemble}; "
-                        "4 is faster per update and noisier: grf_train.bridge says why)")
+                        "grf-infer runs 8 members of at most 8 units one per SIMD lane, about "
+                        "as fast as 4; fewer members are noisier: grf_train.bridge says why)")
     parser.add_argument("--skip", default=d.skip, choices=["linear", "none"],
                         help="linear: learn the residual of g ~ a x(t) + b (folded on export)")
     parser.add_argument("--drop-head", type=float, default=d.drop_head,
