@@ -383,16 +383,8 @@ mod tests {
     use crate::Mlp;
     use crate::kernel::Isa;
 
-    /// `Mlp::random_ensemble`'s layers (the lanes are built from torch-layout layers).
-    fn ensemble(
-        n_in: usize,
-        members: usize,
-        widths: &[usize],
-        extra: usize,
-        seed: u64,
-    ) -> Vec<LinearSpec> {
-        crate::mlp::random_ensemble_layers(n_in, members, widths, extra, seed)
-    }
+    // `Mlp::random_ensemble`'s layers (the lanes are built from torch-layout layers).
+    use crate::mlp::random_ensemble_layers as ensemble;
 
     fn outputs(mlp: &mut Mlp, lanes: bool, n_in: usize) -> Vec<f32> {
         assert!(mlp.set_lane_kernel(lanes));

@@ -141,21 +141,8 @@ fn bench(
     let rows2: Vec<Vec<f32>> = (0..64)
         .map(|k| (0..nb).map(|j| 40.0 + ((k * 7 + j) % 13) as f32).collect())
         .collect();
-    let t_b = time_per_call(
-        |k| {
-            let r = &rows2[k % rows2.len()];
-            b.mlp.input_mut().copy_from_slice(r);
-            black_box(b.mlp.run());
-        },
-        batches,
-        per_batch,
-    );
-    // An ensemble bridge runs one member per SIMD lane; the chunked kernels' time for the
-    // same network, measured in the same run, shows what the lanes give.
-    let lane_members = b.mlp.lane_members();
-    let t_bc = (lane_members > 0).then(|| {
-        b.mlp.set_lane_kernel(false);
-        let t = time_per_call(
+    let time_bridge = |b: &mut BridgeNet| {
+        time_per_call(
             |k| {
                 let r = &rows2[k % rows2.len()];
                 b.mlp.input_mut().copy_from_slice(r);
@@ -163,7 +150,15 @@ fn bench(
             },
             batches,
             per_batch,
-        );
+        )
+    };
+    let t_b = time_bridge(&mut b);
+    // An ensemble bridge runs one member per SIMD lane; the chunked kernels' time for the
+    // same network, measured in the same run, shows what the lanes give.
+    let lane_members = b.mlp.lane_members();
+    let t_bc = (lane_members > 0).then(|| {
+        b.mlp.set_lane_kernel(false);
+        let t = time_bridge(&mut b);
         b.mlp.set_lane_kernel(true);
         t
     });
