@@ -95,7 +95,7 @@ def test_train_stage1_prior_option(tmp_path: Path) -> None:
                  "--seed", "5", "--out", str(log)]) == 0
     for choice in ("static-map", "none"):
         out = tmp_path / choice
-        assert main(["train-stage1", "--data", str(log), "--out", str(out), "--quick", "--epochs", "1",
+        assert main(["train-stage1", "--data", str(log), "--out", str(out), "--quick", "--coverage-runs", "0", "--epochs", "1",
                      "--prior", choice, "--json"]) == 0
         meta = weights.read_metadata(out / "stage1.safetensors")
         assert ("stage1.prior" in meta) == (choice == "static-map")
@@ -115,7 +115,7 @@ def test_output_floor_is_written_kept_and_served_by_both_engines(tmp_path: Path)
     outs = {}
     for choice in ("0", "none"):
         out = tmp_path / f"floor-{choice}"
-        assert main(["train-stage1", "--data", str(log), "--out", str(out), "--quick", "--epochs", "1",
+        assert main(["train-stage1", "--data", str(log), "--out", str(out), "--quick", "--coverage-runs", "0", "--epochs", "1",
                      "--output-min", choice, "--json"]) == 0
         outs[choice] = out
     floored = weights.read_metadata(outs["0"] / "stage1.safetensors")

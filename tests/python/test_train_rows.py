@@ -74,17 +74,20 @@ def test_quick_profile_trains_on_stance_with_the_rest_down_weighted() -> None:
     quick = p.parse_args(["--out", "x", "--quick"])
     ts.resolve_profile(quick)
     assert (quick.train_on, quick.others_weight) == ("stance", ts.QUICK_OTHERS_WEIGHT)
+    assert quick.coverage_runs == ts.QUICK_COVERAGE_RUNS > 0
     cfg = ts.config_from_args(quick)
     assert not cfg.adaptive and cfg.schedule == "cosine" and cfg.batch == ts.QUICK_BATCH
     plain = p.parse_args(["--out", "x"])
     ts.resolve_profile(plain)
-    assert (plain.train_on, plain.others_weight) == ("all", 0.0)
+    assert (plain.train_on, plain.others_weight, plain.coverage_runs) == ("all", 0.0, 0)
     assert ts.config_from_args(plain).adaptive  # the paper's Algorithm 1 stays the default
     mine = p.parse_args(["--out", "x", "--quick", "--train-on", "all"])
     ts.resolve_profile(mine)
     assert (mine.train_on, mine.others_weight) == ("all", 0.0)
     with pytest.raises(ValueError, match="--train-on all"):
         ts.resolve_profile(p.parse_args(["--out", "x", "--others-weight", "0.1"]))
+    with pytest.raises(ValueError, match="--coverage-runs -1"):
+        ts.resolve_profile(p.parse_args(["--out", "x", "--coverage-runs", "-1"]))
 
 
 def test_others_weight_out_of_range_is_refused_before_any_work(

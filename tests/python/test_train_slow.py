@@ -89,3 +89,40 @@ def test_train_on_selects_rows_and_reports_parts(tmp_path: Path, mode: str,
     assert m["val_flight_landing"]["n"] == 200
     # the authors' collector keeps each run up to its first flight row (700; features from 40)
     assert m["val_collector_rows"]["n"] == 700 - 40
+
+
+def test_split_keeps_training_only_runs_out_of_the_held_out_choice() -> None:
+    from grf_train.commands.train_stage1 import split
+
+    runs = np.repeat(np.arange(12), 50)
+    tr0, va0, _ = split(runs, 0.25, 3)
+    extra = np.concatenate([runs, np.repeat(np.arange(12, 16), 50)])
+    only = extra >= 12
+    tr, va, how = split(extra, 0.25, 3, only)
+    # the same held-out runs as without the coverage runs, which all train
+    assert np.array_equal(va, va0)
+    assert np.array_equal(np.sort(tr), np.sort(np.concatenate([tr0, np.flatnonzero(only)])))
+    assert "4 coverage runs in training only" in how
+    # without the mask they join the choice (and change it)
+    _, va_pool, _ = split(extra, 0.25, 3)
+    assert not np.array_equal(va_pool, va0)
+
+
+def test_coverage_runs_train_without_changing_the_held_out_runs(tmp_path: Path) -> None:
+    pytest.importorskip("grf_rs")
+    log = tmp_path / "sim.csv"
+    assert cli.main(["simulate", "--robot", "authors", "--trajectory", "sine-grid", "--samples",
+                     "8000", "--seed", "5", "--out", str(log), "--no-progress"]) == 0
+    metrics = {}
+    for runs in ("0", "2"):
+        out = tmp_path / f"cov{runs}"
+        assert cli.main(["train-stage1", "--data", str(log), "--out", str(out), "--quick",
+                         "--epochs", "1", "--coverage-runs", runs, "--slow-seconds", "3",
+                         "--json"]) == 0
+        metrics[runs] = json.loads((out / "metrics.json").read_text())
+    without, cov = metrics["0"], metrics["2"]
+    assert len(cov["data"]) == len(without["data"]) + 1
+    assert cov["data"][-1]["source"].startswith("coverage set (training only): 2 slow runs")
+    assert "2 coverage runs in training only" in cov["split"]
+    assert cov["val"]["n"] == without["val"]["n"]  # the same held-out rows
+    assert cov["train_rows"] > without["train_rows"]

@@ -23,7 +23,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 def _train(sim: Path, out: Path, *extra: str) -> dict:
-    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--epochs",
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--coverage-runs", "0", "--epochs",
                  "3", "--json", *extra]) == 0
     return json.loads((out / "metrics.json").read_text())["watch"]
 
@@ -66,10 +66,10 @@ def test_a_bad_watched_log_is_refused_before_training(logs: tuple[Path, Path],
     bad = tmp_path / "bad.csv"
     bad.write_text("t,q1\n0,1\n")
     out = tmp_path / "out"
-    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick",
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--coverage-runs", "0",
                  "--watch", str(bad)]) != 0
     assert not (out / "stage1.safetensors").exists()
-    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick",
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--coverage-runs", "0",
                  "--watch", str(sim), "--watch-target", "0"]) != 0
 
 
@@ -79,7 +79,7 @@ def test_the_held_out_collector_rows_are_always_watched(logs: tuple[Path, Path],
 
     sim, _ = logs
     out = tmp_path / "h"
-    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--epochs",
+    assert main(["train-stage1", "--data", str(sim), "--out", str(out), "--quick", "--coverage-runs", "0", "--epochs",
                  "3", "--json"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     h = m["watch"]["logs"][HELDOUT_WATCH]

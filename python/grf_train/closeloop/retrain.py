@@ -41,8 +41,9 @@ def train_quick(data: Path, out: Path, robot_spec: str) -> Path:
 
     parser = argparse.ArgumentParser()
     train_stage1.add_arguments(parser)
+    # No coverage runs: before and after are trained on each model's own simulation only.
     args = parser.parse_args(["--data", str(data), "--out", str(out), "--quick",
-                              "--robot", robot_spec])
+                              "--robot", robot_spec, "--coverage-runs", "0"])
     # stdout belongs to the calling command (close-loop --json prints one JSON object there).
     with contextlib.redirect_stdout(sys.stderr):
         code = train_stage1.run(args)

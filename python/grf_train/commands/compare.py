@@ -96,8 +96,11 @@ def quick_stage1(args: argparse.Namespace) -> Path:
     np.savez(data, **{k: np.asarray(v, dtype=np.float64) for k, v in cols.items()})
     parser = argparse.ArgumentParser()
     train_stage1.add_arguments(parser)
+    # The data's robot sets the prior's geometry and the joint stops; no coverage runs: the
+    # comparison is on this robot's own motions.
     targs = parser.parse_args(["--data", str(data), "--out", str(work / "stage1"), "--quick",
-                               "--seed", str(args.seed)])
+                               "--seed", str(args.seed), "--robot", args.robot,
+                               "--coverage-runs", "0"])
     with contextlib.redirect_stdout(sys.stderr):
         code = train_stage1.run(targs)
     if code != 0:

@@ -6,7 +6,8 @@ MLP 14 -> linear layers of nodes -> 1, input/output normalisation, Adam with the
 adaptive batch size (Algorithm 1) or a fixed batch. ``--train-on stance`` fits settled stance;
 ``--others-weight`` keeps the other rows (flight, landings, stops) in the loss at a small
 weight so the estimate stays bounded in flight. ``--quick`` is a fixed-batch cosine profile of
-about 30 s on settled stance with the rest at weight 1e-4. The exported estimate is floored at
+about 45 s on settled stance with the rest at weight 1e-4, with slow coverage runs on the
+training side (``--coverage-runs``). The exported estimate is floored at
 ``--output-min`` (0 N by default). Writes ``DIR/stage1.safetensors``,
 ``DIR/metrics.json``, ``DIR/checkpoint.pt`` (each epoch, atomically) and ``DIR/stage1.png``.
 """
@@ -54,6 +55,16 @@ QUICK_BATCH = 512
 QUICK_LR = 3e-3
 QUICK_VAL_ROWS = 20_000
 QUICK_OTHERS_WEIGHT = 1e-4
+#: Slow stance runs (``grf_train.slowset``) the ``--quick`` profile trains on besides the data,
+#: never held out (``--coverage-runs``); they share the row cap. The sine grid leaves the
+#: near-static, low-height poses of the RaiSim sets and the cubic moves thin. Measured on the
+#: acceptance form's sine grid (split seeds 0 / 1 / 2; held-out runs, cubic, RaiSim valid1,
+#: valid2 in N): without them 0.0048 / 0.079 / 0.0051, cubic 0.0099 / 0.0081 / 0.0103, valid1
+#: 0.021 / 0.0088 / 0.0074, valid2 0.058 / 0.018 / 0.031; with 16: 0.0047 / 0.031 / 0.0065,
+#: cubic 0.0033 / 0.0038 / 0.0042, valid1 0.0022 / 0.0012 / 0.0018, valid2 0.020 / 0.0083 /
+#: 0.0043, in the same 53-56 s per command. With 8 sharing the cap: valid2 0.049 on seed 0;
+#: with 8 on top of the cap: as good, but the 70 s budget bound (80 s per command).
+QUICK_COVERAGE_RUNS = 16
 #: Name under which every run watches its held-out runs' collector rows (``grf_train.watch``).
 HELDOUT_WATCH = "held-out collector rows"
 
@@ -119,7 +130,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"small data (<= {QUICK_TRAIN_ROWS} rows), {QUICK_EPOCHS} epochs "
                         f"of fixed batch {QUICK_BATCH} with a cosine decay from {QUICK_LR:g}, "
                         f"<= {QUICK_SECONDS:.0f} s of training; unless given, --train-on stance "
-                        f"--others-weight {QUICK_OTHERS_WEIGHT:g}")
+                        f"--others-weight {QUICK_OTHERS_WEIGHT:g} "
+                        f"--coverage-runs {QUICK_COVERAGE_RUNS}")
     parser.add_argument("--randomize", default="",
                         help="domain randomisation: simulate extra data with effects drawn "
                         "uniformly, e.g. knee_coulomb=0..0.5,hip_viscous=0..0.02")
@@ -136,6 +148,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "--robot and train on them too")
     parser.add_argument("--slow-seconds", type=float, default=20.0,
                         help="length of each slow run, s")
+    parser.add_argument("--coverage-runs", type=int, default=None,
+                        help="slow stance runs as --slow-runs, on the training side only (never "
+                        "held out, so the held-out runs stay those of the data given; "
+                        f"default {QUICK_COVERAGE_RUNS} with --quick, else 0)")
     parser.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -251,12 +267,19 @@ def gather(args: argparse.Namespace
         cols = slow_log(args.robot, args.slow_runs, args.slow_seconds, args.seed + 2000)
         add(cols, f"slow set: {args.slow_runs} runs x {args.slow_seconds:g} s, "
             f"seed {args.seed + 2000}")
+    first_coverage_run = next_run
+    if args.coverage_runs > 0:
+        cols = slow_log(args.robot, args.coverage_runs, args.slow_seconds, args.seed + 3000)
+        add(cols, f"coverage set (training only): {args.coverage_runs} slow runs x "
+            f"{args.slow_seconds:g} s, seed {args.seed + 3000}")
     if not xs:
         raise ValueError("no training data: give --data, --randomize and/or --slow-runs")
     masks = {k: np.concatenate(v) for k, v in (("settled", ss), ("flight", fs), ("collector", cs),
                                                ("stop", ps), ("source_run", rids),
                                                ("source", srcs))}
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(rs), sources, masks
+    runs = np.concatenate(rs)
+    masks["train_only"] = runs >= first_coverage_run
+    return np.concatenate(xs), np.concatenate(ys), runs, sources, masks
 
 
 def held_out_runs(estimate: np.ndarray, measured: np.ndarray, rows: np.ndarray,
@@ -276,11 +299,14 @@ def held_out_runs(estimate: np.ndarray, measured: np.ndarray, rows: np.ndarray,
     return out
 
 
-def split(runs: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray, str]:
+def split(runs: np.ndarray, fraction: float, seed: int, train_only: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray, str]:
     """Row indices (train, validation): by run ids where known, else the last rows of each
-    source (negative ids mark sources without run ids)."""
+    source (negative ids mark sources without run ids). Rows marked ``train_only`` (the
+    coverage runs) always train and take no part in the choice of held-out runs."""
     train, val = [], []
-    known = runs >= 0
+    pool = np.ones(len(runs), dtype=bool) if train_only is None else ~train_only
+    known = (runs >= 0) & pool
     ids = np.unique(runs[known])
     how = []
     if len(ids) >= 2:
@@ -297,12 +323,15 @@ def split(runs: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.
         train.append(rows[:cut])
         val.append(rows[cut:])
         how.append("one run: split contiguously in time")
-    for src in np.unique(runs[~known]):
+    for src in np.unique(runs[(runs < 0) & pool]):
         rows = np.flatnonzero(runs == src)
         cut = int(len(rows) * (1 - fraction))
         train.append(rows[:cut])
         val.append(rows[cut:])
         how.append("no run ids: split contiguously in time")
+    if not pool.all():
+        train.append(np.flatnonzero(~pool))
+        how.append(f"{len(np.unique(runs[~pool]))} coverage runs in training only")
     return np.concatenate(train), np.concatenate(val), "; ".join(sorted(set(how)))
 
 
@@ -330,6 +359,10 @@ def resolve_profile(args: argparse.Namespace) -> None:
         args.train_on = "stance" if args.quick else "all"
     if args.others_weight is None:
         args.others_weight = QUICK_OTHERS_WEIGHT if args.quick and args.train_on != "all" else 0.0
+    if args.coverage_runs is None:
+        args.coverage_runs = QUICK_COVERAGE_RUNS if args.quick else 0
+    if args.coverage_runs < 0:
+        raise ValueError(f"--coverage-runs {args.coverage_runs}: zero or more runs")
     elif args.others_weight > 0 and args.train_on == "all":
         raise ValueError("--others-weight weighs the rows --train-on stance|no-landing leaves "
                          "out; with --train-on all every row has weight 1")
@@ -383,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
     watch = Watch(args.watch, base_of, args.output_min, args.watch_target)
     x, y, runs, sources, masks = gather(args)
     settled, flight = masks["settled"], masks["flight"]
-    i_tr, i_va, how = split(runs, args.val_fraction, args.seed)
+    i_tr, i_va, how = split(runs, args.val_fraction, args.seed, masks["train_only"])
     if len(i_tr) == 0 or len(i_va) == 0:
         raise ValueError(f"split gives {len(i_tr)} training and {len(i_va)} validation rows")
     max_rows = args.max_rows or (QUICK_TRAIN_ROWS if args.quick else 0)
