@@ -456,7 +456,7 @@ def rest_start_note(s1: dict, evals: dict, quick: tuple[dict, dict] | None) -> s
         now.append(f"`--quick` held-out runs {old['quick_val']} -> {old['quick_val_rest30']} N "
                    f"with the 30 epochs the profile then ran (max error {old['quick_val_max']} -> "
                    f"{old['quick_val_max_rest30']} N), {q['rmse']:.4g} N with its "
-                   f"{quick[0]['epochs_done']} epochs now")
+                   f"{quick[0]['epochs_done']} epochs (and coverage runs) now")
     return ("Sine starts. The generated sinusoids (sine grid, random sines, mix, slow set) start "
             "at rest at their top, `h0 + A cos(2 pi f t)` (`trajectory::REST_START`), as the "
             "authors' trajectory generator does (their `CosTrajectoryGenerator`: "
@@ -509,10 +509,13 @@ def watch_sentence(s1: dict, name: str, label: str) -> str:
 def quick_section(quick: tuple[dict, dict]) -> list[str]:
     """Markdown: the ``--quick`` profile (the acceptance form) on the same data."""
     q, evals = quick
+    coverage = [d["source"] for d in q.get("data", [])
+                if str(d.get("source", "")).startswith("coverage set")]
+    drawn = f"; drawn from the sine grid and the {coverage[0]}" if coverage else ""
     out = ["### The `--quick` profile", "",
            f"`grf-train {' '.join(q.get('argv', []))}` on the same sine grid: "
            f"{q['train_rows']} training rows ({q.get('train_on', 'all')}, the rest at loss "
-           f"weight {q.get('others_weight', 0):g}), {q['epochs_done']} epochs, "
+           f"weight {q.get('others_weight', 0):g}{drawn}), {q['epochs_done']} epochs, "
            f"{q['train_seconds']:.0f} s of training, {q['seconds']:.0f} s for the whole "
            "command (its held-out runs: its own 90/10 run split of the sine grid, "
            "every few rows).", "",
