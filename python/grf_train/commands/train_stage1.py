@@ -354,18 +354,19 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 def resolve_profile(args: argparse.Namespace) -> None:
     """Fill the row-selection options left unset: the ``--quick`` profile trains on settled
-    stance with the other rows at a small weight; otherwise all rows."""
+    stance with the other rows at a small weight, plus its coverage runs; otherwise all rows
+    and no coverage runs."""
     if args.train_on is None:
         args.train_on = "stance" if args.quick else "all"
     if args.others_weight is None:
         args.others_weight = QUICK_OTHERS_WEIGHT if args.quick and args.train_on != "all" else 0.0
+    elif args.others_weight > 0 and args.train_on == "all":
+        raise ValueError("--others-weight weighs the rows --train-on stance|no-landing leaves "
+                         "out; with --train-on all every row has weight 1")
     if args.coverage_runs is None:
         args.coverage_runs = QUICK_COVERAGE_RUNS if args.quick else 0
     if args.coverage_runs < 0:
         raise ValueError(f"--coverage-runs {args.coverage_runs}: zero or more runs")
-    elif args.others_weight > 0 and args.train_on == "all":
-        raise ValueError("--others-weight weighs the rows --train-on stance|no-landing leaves "
-                         "out; with --train-on all every row has weight 1")
 
 
 def make_prior(args: argparse.Namespace) -> StaticMap | None:
