@@ -86,10 +86,10 @@ each alternating run): 880-955 ns with 4 members, 1011-1049 ns with 6, 1127-1225
 Since then grf-infer runs eight members of at most 8 units one per SIMD lane
 (``grf_infer::lanes``), and 8 members cost about what 4 do: on the same kind of host, medians
 of alternating runs, the 8-member bridge alone 333-340 ns (the chunked kernels 531-542 ns in
-the same runs), the update 941-958 ns against 875-924 ns with a 4-member bridge of this
-shape (random weights). More than 8 members leave the lanes. Eight members of 3 x 8 (test 0.933 / 0.943) lost on the
-validation part (all 16: 0.838 against 0.718) and leave the issue's 6 x 8 member shape, so the
-shape stays. ``--ensemble 4`` gives a noisier bridge.
+the quiet ones of the same runs), the update 941-958 ns against 875-924 ns with a 4-member
+bridge of this shape (random weights). More than 8 members leave the lanes. Eight members of
+3 x 8 (test 0.933 / 0.943) lost on the validation part (all 16: 0.838 against 0.718) and leave
+the issue's 6 x 8 member shape, so the shape stays. ``--ensemble 4`` gives a noisier bridge.
 
 On the test part the model over-estimates at high force and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
 -0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit
