@@ -501,7 +501,7 @@ mod tests {
     #[test]
     fn the_search_stays_linear_on_deep_or_wide_networks() {
         // 511 hidden layers of 72 units with zero hidden weights: 36,792 components of one
-        // unit each, none a member (a quadratic search would take minutes here).
+        // unit each, none a member (none has a unit in every layer, so none gets a shape).
         let mut deep = crate::mlp::random_layers(&[20, 72, 1], 13);
         let zero = LinearSpec {
             out_dim: 72,

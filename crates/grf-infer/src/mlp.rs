@@ -225,10 +225,18 @@ impl Mlp {
     /// such an ensemble and the lane kernel is on, else 0. The lane kernel needs AVX2 and FMA;
     /// with [`Isa::Portable`] the chunked kernels run instead.
     pub fn lane_members(&self) -> usize {
-        match (&self.lanes, self.isa) {
-            (Some(_), Isa::Avx2Fma | Isa::Avx512) if self.use_lanes => LANES,
-            _ => 0,
+        if self.active_lanes().is_some() {
+            LANES
+        } else {
+            0
         }
+    }
+
+    /// The lane layout when the forward pass uses it: an ensemble, the lane kernel on, and an
+    /// instruction set with AVX2 and FMA.
+    fn active_lanes(&self) -> Option<&Lanes> {
+        let simd = matches!(self.isa, Isa::Avx2Fma | Isa::Avx512);
+        self.lanes.as_ref().filter(|_| self.use_lanes && simd)
     }
 
     /// Turn the lane kernel on or off (e.g. to compare with the chunked kernels); returns false
@@ -275,11 +283,11 @@ impl Mlp {
         }
         let pad = pad8(n);
         self.a[n..pad].fill(0.0);
-        let y = match &self.lanes {
+        let y = match self.active_lanes() {
             #[cfg(target_arch = "x86_64")]
-            Some(lanes) if self.use_lanes && matches!(self.isa, Isa::Avx2Fma | Isa::Avx512) => {
-                // SAFETY: both instruction sets are only selected after runtime detection of
-                // AVX2 and FMA; the input buffer holds in_dim values.
+            Some(lanes) => {
+                // SAFETY: `active_lanes` only answers with an instruction set selected after
+                // runtime detection of AVX2 and FMA; the input buffer holds in_dim values.
                 unsafe { crate::lanes::forward_avx2(lanes, self.act, self.a.as_ptr()) }
             }
             _ => kernel::forward(self.isa, &self.layers, self.act, &mut self.a, &mut self.b),
