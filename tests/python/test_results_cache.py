@@ -47,3 +47,14 @@ def test_a_step_runs_once_per_inputs(tmp_path: Path) -> None:
     reuse_or_run(out, {"argv": argv, "grf_rs": "b"}, argv, force=False, replace=True)
     assert out.read_bytes() == made  # simulated again (simulate refuses to overwrite: replaced)
     assert json.loads((tmp_path / "sim.csv.inputs.json").read_text())["grf_rs"] == "b"
+
+
+def test_a_stage1_step_that_simulates_runs_follows_the_build() -> None:
+    from grf_train.results.steps import stage1_simulates
+
+    base = ["train-stage1", "--data", "sim.csv", "--out", "s1"]
+    assert not stage1_simulates(base)  # trains on the given log alone
+    assert stage1_simulates([*base, "--quick"])  # its coverage runs are simulated
+    assert not stage1_simulates([*base, "--quick", "--coverage-runs", "0"])
+    assert stage1_simulates([*base, "--slow-runs", "20"])
+    assert stage1_simulates([*base, "--randomize", "knee_coulomb=0..0.5"])

@@ -13,8 +13,10 @@ then writes ``docs/results.md`` with the figures copied to ``docs/results/``:
 A step is skipped when its output exists and was made from the same inputs (a stamp next to
 it records them): a simulated log is redone when its command or the ``grf_rs`` build that
 simulated it changed, a stage-1 recipe, the bridge or a sweep when its command or the bytes of
-its data changed (the armature counterfactual's steps also when its robot file changed). The bridge's seed spread is reused while its file exists. Changes to the
-Python training code are not tracked: ``--force`` redoes everything.
+its data changed (a stage-1 recipe that simulates slow or coverage runs itself also when the
+build changed; the armature counterfactual's steps also when its robot file changed). The
+bridge's seed spread is reused while its file exists. Changes to the Python training code
+are not tracked: ``--force`` redoes everything.
 """
 
 from __future__ import annotations

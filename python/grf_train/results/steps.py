@@ -67,6 +67,19 @@ def reuse_or_run(output: Path, inputs: dict, argv: list[str], force: bool,
 
 
 
+def stage1_simulates(argv: list[str]) -> bool:
+    """Whether the ``train-stage1`` command ``argv`` simulates runs itself (slow runs, the
+    coverage runs of ``--quick`` or ``--coverage-runs``, domain randomisation), so that its
+    output also depends on the ``grf_rs`` build."""
+    from grf_train.commands import train_stage1
+
+    parser = argparse.ArgumentParser(prog="train-stage1", add_help=False)
+    train_stage1.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    train_stage1.resolve_profile(args)
+    return args.slow_runs > 0 or args.coverage_runs > 0 or bool(args.randomize)
+
+
 def stage1_step(s1dir: Path, sim: Path, test: Path, cubic: Path, rand: Path,
                 args: argparse.Namespace, plots: bool, extra: list[str] | None = None,
                 argv: list[str] | None = None) -> tuple[dict, dict]:
@@ -75,8 +88,7 @@ def stage1_step(s1dir: Path, sim: Path, test: Path, cubic: Path, rand: Path,
     s1argv = (stage1_argv(sim, s1dir, args.stage1_seconds, args.robot) + list(extra or [])
               if argv is None else argv)
     inputs = {"argv": s1argv, "data": digest(sim),
-              # The slow runs are simulated inside train-stage1.
-              "grf_rs": simulator_build() if "--slow-runs" in s1argv else None}
+              "grf_rs": simulator_build() if stage1_simulates(s1argv) else None}
     reuse_or_run(s1dir / "metrics.json", inputs, s1argv, args.force,
                  stamp=s1dir / "recipe.json")
     s1 = json.loads((s1dir / "metrics.json").read_text())
