@@ -11,6 +11,7 @@ from grf_train.commands.evaluate import (
     STOP_BEFORE_MS,
     away_from_stops,
     collector_rows,
+    on_friction_cone,
     settled_stance,
 )
 
@@ -29,6 +30,19 @@ def test_rows_at_the_knee_stop_are_left_out_with_their_margins() -> None:
     # A knee bent as far, but on a robot file without that stop, is not at a stop.
     cols["q2"][500:510] = -2.5
     assert away_from_stops(cols, "authors").all()
+
+
+def test_a_foot_force_on_the_edge_of_the_friction_cone_is_found() -> None:
+    n = 6
+    # The authors' robot file: foot_friction 2.0. Rows: inside the cone, on its edge (both
+    # signs), just inside the 0.99 line, in flight, and a zero normal force.
+    cols = {"t": np.arange(n) * 1e-3, "contact": np.array([1, 1, 1, 1, 0, 1.0]),
+            "grf": np.array([20.0, 20.0, 20.0, 20.0, 20.0, 0.0]),
+            "grf_x": np.array([30.0, 40.0, -40.0, 39.5, 40.0, 1.0])}
+    assert on_friction_cone(cols, "authors").tolist() == [False, True, True, False, False, False]
+    # A load cell logs no horizontal force: no row is called on the cone.
+    del cols["grf_x"]
+    assert not on_friction_cone(cols, "authors").any()
 
 
 def test_settled_stance_waits_after_landing() -> None:

@@ -126,3 +126,36 @@ def test_coverage_runs_train_without_changing_the_held_out_runs(tmp_path: Path) 
     assert "2 coverage runs in training only" in cov["split"]
     assert cov["val"]["n"] == without["val"]["n"]  # the same held-out rows
     assert cov["train_rows"] > without["train_rows"]
+
+
+def test_rows_on_the_friction_cone_are_scored_and_attributed_apart(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # The authors' leg in a deep crouch presses its foot sideways with twice the normal force,
+    # its friction coefficient: the first two slow runs of seed 2000 have such rows.
+    grf_rs = pytest.importorskip("grf_rs")
+    from grf_train import weights
+    from grf_train.commands.evaluate import on_friction_cone
+    from grf_train.commands.train_stage1 import slow_log
+
+    cols = slow_log("authors", 2, 5.0, 2000)
+    on_cone = on_friction_cone(cols, "authors")
+    assert on_cone.sum() > 100 and set(np.unique(cols["run"][on_cone])) == {0.0, 1.0}
+    log = tmp_path / "slow.csv"
+    grf_rs.write_log(str(log), cols)
+    out = tmp_path / "s1"
+    assert cli.main(["train-stage1", "--slow-runs", "2", "--slow-seconds", "5", "--seed", "0",
+                     "--out", str(out), "--epochs", "1", "--layers", "3", "--nodes", "8",
+                     "--robot", "authors", "--json"]) == 0
+    (held,) = json.loads((out / "metrics.json").read_text())["val_runs"]
+    assert held["cone_rows"] == int(on_cone[cols["run"] == held["source_run"]][40:].sum())
+    assert 0.0 < held["cone_share"] <= 1.0
+    model = weights.save_model(tmp_path / "m.safetensors", stage1=weights.Mlp([14, 8, 1]))
+    capsys.readouterr()
+    argv = ["evaluate", "--model", str(model), "--data", str(log), "--stage1-only", "--json"]
+    assert cli.main([*argv, "--robot", "authors"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    # scored: every row after its run's first 40 ms of history
+    assert res["cone_rows"] == sum(int(on_cone[cols["run"] == r][40:].sum()) for r in (0, 1))
+    assert 0 < res["friction_cone"]["n"] <= res["cone_rows"]
+    assert cli.main(argv) == 0  # without the robot file there is no cone to measure against
+    assert "cone_rows" not in json.loads(capsys.readouterr().out.strip().splitlines()[-1])

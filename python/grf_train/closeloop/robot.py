@@ -64,6 +64,8 @@ class RobotParams:
     # Joint limits (rad): (lower, upper) of hip and knee; a stop's torque is never in a log.
     hip_limits: tuple[float, float] = (-math.inf, math.inf)
     knee_limits: tuple[float, float] = (-math.inf, math.inf)
+    # Foot-ground Coulomb friction coefficient (inf: a file without one never slips).
+    foot_friction: float = math.inf
     effects: dict[str, float] = field(default_factory=lambda: dict(EFFECT_DEFAULTS))
     toml_text: str = ""
 
@@ -124,6 +126,7 @@ def params_from_toml(text: str) -> RobotParams:
             torque_limit=float(hip.get("torque_limit", 13.0)),
             hip_limits=(float(hip.get("lower", -math.inf)), float(hip.get("upper", math.inf))),
             knee_limits=(float(knee.get("lower", -math.inf)), float(knee.get("upper", math.inf))),
+            foot_friction=float(d.get("foot_friction", math.inf)),
             effects=effects,
             toml_text=text,
         )

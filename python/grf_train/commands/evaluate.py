@@ -48,7 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--title", help="plot title")
     parser.add_argument("--robot",
                         help="the log's robot (default, authors or a file): rows at its joint "
-                        "stops are scored with flight/landing, not settled stance")
+                        "stops are scored with flight/landing, not settled stance; settled rows "
+                        "with the foot force on its friction cone's edge (a simulated log's "
+                        "grf_x) are also scored apart, as friction_cone in --json")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -106,12 +108,17 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
         estimates["both stages"] = br[valid]
     if "contact" in cols:
         settled = stance_rows(cols, robot)[valid]
+        cone = np.zeros(int(valid.sum()), dtype=bool)
         if robot is not None:
             result["stop_rows"] = int((~away_from_stops(cols, robot)[valid]).sum())
+            cone = on_friction_cone(cols, robot)[valid]
+            result["cone_rows"] = int(cone.sum())
         est = br[valid] if has_bridge and not stage1_only else s1[valid]
         result["settled_stance"] = scores(est[settled], grf[valid][settled])
         if (~settled).any():
             result["flight_landing"] = scores(est[~settled], grf[valid][~settled])
+        if (settled & cone).any():
+            result["friction_cone"] = scores(est[settled & cone], grf[valid][settled & cone])
         kept, cuts = collector_rows(cols)
         kept = kept[valid]
         if kept.any():
@@ -161,6 +168,29 @@ def away_from_stops(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
     them can know the GRF there (on the authors' robot a crouch onto the knee stop makes
     100-300 N spikes); these rows are scored apart, like landings."""
     return clear_of(at_stops(cols, robot_spec), STOP_AFTER_MS, STOP_BEFORE_MS)
+
+
+#: A row in contact is on the friction cone when its horizontal foot force reaches this fraction
+#: of the cone's edge: ``|grf_x| >= CONE_FRACTION * mu * grf``.
+CONE_FRACTION = 0.99
+
+
+def on_friction_cone(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray:
+    """Rows in contact whose foot force lies on the edge of the friction cone of
+    ``robot_spec`` (``foot_friction``, see :data:`CONE_FRACTION`): the foot slides, or rests
+    where it stopped sliding, so the horizontal force is friction's bound and not what the
+    joint torques alone would set (on the authors' robot, in a deep crouch, the joint PD
+    presses the foot sideways with twice the normal force, its friction coefficient). All False without a ``grf_x`` column (the simulator logs it;
+    a load cell does not)."""
+    from grf_train.closeloop.robot import load_params
+
+    n = len(cols["t"])
+    if "grf_x" not in cols or "contact" not in cols:
+        return np.zeros(n, dtype=bool)
+    mu = load_params(robot_spec).foot_friction
+    fz = cols["grf"]
+    return (cols["contact"] > 0.5) & (fz > 0) & \
+        (np.abs(cols["grf_x"]) >= CONE_FRACTION * mu * fz)
 
 
 def stance_rows(cols: dict[str, np.ndarray], robot_spec: str | None,

@@ -216,12 +216,18 @@ def gather(args: argparse.Namespace
     its stop; all True without a ``contact`` column), ``flight`` (foot off the ground) and
     ``collector`` (the rows the authors' data collector keeps, ``evaluate.collector_rows``;
     all True without a ``contact`` column), ``stop`` (a joint of ``--robot`` at its stop,
-    ``evaluate.away_from_stops``; all False without ``--robot``), and per row the run id in
-    its own source (``source_run``; -1 without run ids) and the source's index
-    (``source``)."""
-    from grf_train.commands.evaluate import away_from_stops, collector_rows, stance_rows
+    ``evaluate.away_from_stops``; all False without ``--robot``), ``cone`` (the foot force on
+    the edge of the friction cone, ``evaluate.on_friction_cone``; all False without ``--robot``
+    or a ``grf_x`` column), and per row the run id in its own source (``source_run``; -1
+    without run ids) and the source's index (``source``)."""
+    from grf_train.commands.evaluate import (
+        away_from_stops,
+        collector_rows,
+        on_friction_cone,
+        stance_rows,
+    )
 
-    xs, ys, rs, ss, fs, cs, ps, rids, srcs = [], [], [], [], [], [], [], [], []
+    xs, ys, rs, ss, fs, cs, ps, cones, rids, srcs = [], [], [], [], [], [], [], [], [], []
     sources: list[dict] = []
     next_run = 0
 
@@ -247,6 +253,8 @@ def gather(args: argparse.Namespace
         cs.append(collector_rows(c)[0][rows] if "contact" in cols
                   else np.ones(len(rows), dtype=bool))
         ps.append(stop)
+        cones.append(on_friction_cone(c, args.robot)[rows] if args.robot is not None
+                  else np.zeros(len(rows), dtype=bool))
         rids.append(runs[rows] if has_runs else np.full(len(rows), -1))
         srcs.append(np.full(len(rows), len(sources)))
         rs.append(r + next_run if has_runs else np.full(len(y), -1 - len(sources)))
@@ -275,7 +283,7 @@ def gather(args: argparse.Namespace
     if not xs:
         raise ValueError("no training data: give --data, --randomize and/or --slow-runs")
     masks = {k: np.concatenate(v) for k, v in (("settled", ss), ("flight", fs), ("collector", cs),
-                                               ("stop", ps), ("source_run", rids),
+                                               ("stop", ps), ("cone", cones), ("source_run", rids),
                                                ("source", srcs))}
     runs = np.concatenate(rs)
     masks["train_only"] = runs >= first_coverage_run
@@ -287,8 +295,9 @@ def held_out_runs(estimate: np.ndarray, measured: np.ndarray, rows: np.ndarray,
                   ) -> list[dict]:
     """:func:`metrics.by_run` over the held-out ``rows`` (indices into :func:`gather`'s
     arrays), worst run first, each entry naming its source and its run id there, with the
-    share of its squared error at joint stops and in flight."""
-    flags = {"stop": masks["stop"][rows], "flight": masks["flight"][rows]}
+    share of its squared error at joint stops, in flight and on the friction cone."""
+    flags = {"stop": masks["stop"][rows], "flight": masks["flight"][rows],
+             "cone": masks["cone"][rows]}
     out = by_run(estimate, measured, runs[rows], flags)
     ids, first = np.unique(runs[rows], return_index=True)
     first_row = {int(r): int(rows[k]) for r, k in zip(ids, first, strict=True)}
@@ -518,7 +527,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"worst held-out run: {worst['source']} run {worst['source_run']}, RMSE "
                   f"{worst['rmse']:.4g} N, {100 * worst['share']:.1f} % of the squared error "
                   f"({100 * worst['stop_share']:.1f} % of its own at joint stops, "
-                  f"{100 * worst['flight_share']:.1f} % in flight)")
+                  f"{100 * worst['flight_share']:.1f} % in flight, "
+                  f"{100 * worst['cone_share']:.1f} % on the friction cone)")
         for name, w in (metrics.get("watch") or {}).get("logs", {}).items():
             when = (f"below {args.watch_target:g} N after epoch {w['first_epoch_below']} "
                     f"({w['seconds_to_target']:.1f} s)" if w["seconds_to_target"] is not None

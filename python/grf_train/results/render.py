@@ -77,11 +77,15 @@ def worst_run_sentence(s1: dict, what: str = "runs") -> str:
     below = sum(r["rmse"] < 0.01 for r in rest)
     pct = 100 * w["share"]
     held = f"{pct:.2f} % of it" if pct < 99.995 else f"all but {100 - pct:.1g} % of it"
+    cone = (f", and {100 * w['cone_share']:.1f} % with the foot force on the friction cone's "
+            f"edge ({w['cone_rows']} rows: the foot slides, or rests where it stopped)"
+            if w.get("cone_rows") else "")
     return (f" One of the {len(runs)} {what} holds {held}: run "
             f"{w['source_run']} of `{Path(w['source']).name}`, RMSE {w['rmse']:.4g} N over "
             f"{w['rows']} rows, {100 * w['stop_share']:.1f} % of its own squared error at a "
             f"joint stop ({w['stop_rows']} rows) and {100 * w['flight_share']:.1f} % in flight "
-            f"({w['flight_rows']} rows; a stop's reaction torque is not in the motor torques). "
+            f"({w['flight_rows']} rows; a stop's reaction torque is not in the motor torques)"
+            f"{cone}. "
             f"The other {len(rest)} runs, whole: {rmse:.4g} N over {n} rows ({below} of them "
             f"below 0.01 N; the worst {rest[0]['rmse']:.4g} N).")
 
