@@ -239,7 +239,11 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              "makes 100-300 N spikes); *flight/landing* = the rest (flight phases, the 100 ms "
              "after each touch-down, joint stops); *collector rows* = the rows the authors' RaiSim "
              "data collector would have kept (each run up to its first flight, GRF above 80 N "
-             "or knee-torque step above 1 N m; below the table). The total is over all rows.", "",
+             "or knee-torque step above 1 N m; below the table); *friction cone* = the settled-"
+             "stance rows whose foot force is on the friction cone's edge (|grf_x| at least 0.99 "
+             "times the robot file's `foot_friction` times the GRF; `evaluate --robot`'s "
+             "`friction_cone`): the foot slides, or rests where it stopped sliding, as in deep "
+             "crouches where the joint PD presses it sideways. The total is over all rows.", "",
              "| evaluation | rows | RMSE (N) | R^2 | max error (N) | bias (N) | n | paper |",
              "|---|---|---|---|---|---|---|---|"]
 
@@ -260,7 +264,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
         lines.append(row(name, "all", e, paper.get(name, "-")))
         for key, part in (("settled_stance", "settled stance"),
                           ("flight_landing", "flight/landing"),
-                          ("collector_rows", "collector rows")):
+                          ("collector_rows", "collector rows"),
+                          ("friction_cone", "friction cone (of settled stance)")):
             st = e.get(key)
             if st and st["n"] != e["n"]:
                 lines.append(row(name, part, st))
