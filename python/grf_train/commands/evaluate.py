@@ -180,8 +180,8 @@ def on_friction_cone(cols: dict[str, np.ndarray], robot_spec: str) -> np.ndarray
     ``robot_spec`` (``foot_friction``, see :data:`CONE_FRACTION`): the foot slides, or rests
     where it stopped sliding, so the horizontal force is friction's bound and not what the
     joint torques alone would set (on the authors' robot, in a deep crouch, the joint PD
-    presses the foot sideways with twice the normal force, its friction coefficient). All False without a ``grf_x`` column (the simulator logs it;
-    a load cell does not)."""
+    presses the foot sideways with twice the normal force, its friction coefficient). All
+    False without a ``grf_x`` column (the simulator logs it; a load cell does not)."""
     from grf_train.closeloop.robot import load_params
 
     n = len(cols["t"])

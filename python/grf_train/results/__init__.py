@@ -34,7 +34,6 @@ from grf_train.results.steps import (
     SIM_SEED,
     TEST_ROWS,
     TEST_SEED,
-    _cached,
     armature_step,
     digest,
     fresh,
@@ -101,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
 
     real = read_sim2real(SIM2REAL)
     spread_path = bdir / "seed-spread.json"
-    if not _cached(spread_path, args.force):
+    if args.force or not spread_path.exists():
         print("$ bridge seed spread (16 single networks on the contiguous split)", flush=True)
         spread_path.write_text(json.dumps(seed_spread(*real, BridgeRecipe())) + "\n")
     br["seed_spread"] = json.loads(spread_path.read_text())

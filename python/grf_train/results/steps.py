@@ -22,10 +22,6 @@ def _run(argv: list[str]) -> dict:
     return cli.call(argv)[0]
 
 
-def _cached(path: Path, force: bool) -> bool:
-    return path.exists() and not force
-
-
 def digest(path: Path) -> str:
     """Content hash of a file (hex, 16 digits)."""
     h = hashlib.sha256()
