@@ -137,7 +137,7 @@ def test_rows_on_the_friction_cone_are_scored_and_attributed_apart(
     from grf_train.commands.evaluate import on_friction_cone
     from grf_train.commands.train_stage1 import slow_log
 
-    cols = slow_log("authors", 2, 5.0, 2000)
+    cols = slow_log("authors", 2, 5.0, 2000)  # what train-stage1 --seed 0 --slow-runs 2 simulates
     on_cone = on_friction_cone(cols, "authors")
     assert on_cone.sum() > 100 and set(np.unique(cols["run"][on_cone])) == {0.0, 1.0}
     log = tmp_path / "slow.csv"
