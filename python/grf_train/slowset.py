@@ -17,7 +17,9 @@ SLOW_LOW = 0.082
 SLOW_HIGH = 0.40
 """Highest commanded height, m."""
 SINE_CLEARANCE = 0.01
-"""Height a slow sine's bottom keeps above ``SLOW_LOW``, m."""
+"""Height a slow sine's bottom keeps above the lowest commanded height, m."""
+REACH_MARGIN = 0.002
+"""Distance the commanded heights keep from the robot's reachable range, m."""
 
 
 def slow_run(rng: np.random.Generator, seconds: float, low: float = SLOW_LOW,
@@ -58,7 +60,24 @@ def slow_run(rng: np.random.Generator, seconds: float, low: float = SLOW_LOW,
     return {"kind": "sequence", "parts": parts}
 
 
-def slow_trajectories(runs: int, seconds: float, seed: int) -> list[dict]:
-    """``runs`` slow runs of about ``seconds`` s each, deterministic for ``seed``."""
+def height_band(reach: tuple[float, float] | None) -> tuple[float, float]:
+    """Commanded height band, m: ``SLOW_LOW..SLOW_HIGH`` cut to a robot's reachable range
+    ``reach`` (``grf_rs.Robot.height_range``) less ``REACH_MARGIN``; the whole band when
+    ``reach`` is None. The built-in robots reach 0.080..0.46 m, so their band is unchanged."""
+    if reach is None:
+        return SLOW_LOW, SLOW_HIGH
+    low = max(SLOW_LOW, reach[0] + REACH_MARGIN)
+    high = min(SLOW_HIGH, reach[1] - REACH_MARGIN)
+    if high - low < 2 * SINE_CLEARANCE:
+        raise ValueError(f"reachable heights {reach[0]:.4f}..{reach[1]:.4f} m leave no band "
+                         "for slow runs")
+    return low, high
+
+
+def slow_trajectories(runs: int, seconds: float, seed: int,
+                      reach: tuple[float, float] | None = None) -> list[dict]:
+    """``runs`` slow runs of about ``seconds`` s each, deterministic for ``seed``, within the
+    reachable heights ``reach`` (m) of the robot they are for (see :func:`height_band`)."""
+    low, high = height_band(reach)
     rng = np.random.default_rng(seed)
-    return [slow_run(rng, seconds) for _ in range(runs)]
+    return [slow_run(rng, seconds, low, high) for _ in range(runs)]

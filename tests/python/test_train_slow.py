@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from grf_train import cli
-from grf_train.slowset import SLOW_HIGH, SLOW_LOW, slow_trajectories
+from grf_train.slowset import SLOW_HIGH, SLOW_LOW, height_band, slow_trajectories
 
 
 def _end_height(part: dict, h: float) -> float:
@@ -40,6 +40,26 @@ def test_slow_runs_are_continuous_deterministic_and_in_range() -> None:
         for p in parts[1:]:
             h = _end_height(p, h)
             assert SLOW_LOW <= h <= SLOW_HIGH
+
+
+def test_slow_runs_stay_inside_a_robots_reach() -> None:
+    # the built-in robots reach 0.080..0.46 m: their band (and so their runs) is unchanged
+    assert height_band((0.0799, 0.46)) == (SLOW_LOW, SLOW_HIGH)
+    assert slow_trajectories(3, 10.0, seed=3, reach=(0.0799, 0.46)) == slow_trajectories(
+        3, 10.0, seed=3)
+    # a robot with shorter reach: every commanded height inside it, margin kept
+    reach = (0.124, 0.30)
+    low, high = height_band(reach)
+    assert low == pytest.approx(0.126) and high == pytest.approx(0.298)
+    for run in slow_trajectories(6, 15.0, seed=5, reach=reach):
+        h = run["parts"][0]["h"]
+        for p in run["parts"][1:]:
+            if p["kind"] == "sine":
+                assert h - 2 * p["amplitude"] >= low - 1e-12
+            h = p["to"] if p["kind"] == "cubic" else h
+            assert low <= h <= high
+    with pytest.raises(ValueError, match="no band"):
+        height_band((0.2, 0.21))
 
 
 def test_slow_run_simulates_without_flight() -> None:

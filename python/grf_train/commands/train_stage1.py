@@ -205,7 +205,8 @@ def slow_log(robot_spec: str, runs: int, seconds: float, seed: int) -> dict[str,
     if seconds <= 0:
         raise ValueError("--slow-seconds must be positive")
     robot = grf_rs.Robot.load(robot_spec)
-    cols = grf_rs.simulate(robot, slow_trajectories(runs, seconds, seed), seed=seed)
+    cols = grf_rs.simulate(robot, slow_trajectories(runs, seconds, seed, robot.height_range),
+                          seed=seed)
     return {name: np.asarray(v, dtype=np.float64) for name, v in cols.items()}
 
 
