@@ -8,9 +8,8 @@
 //! turns the layout around: the vector `h[u]` holds unit `u` of all eight members, one per lane,
 //! so a hidden layer is `h'[u] = act(b[u] + sum_j w[u][j] * h[j])` on whole vectors, with the
 //! activations kept in registers from layer to layer (no broadcast, no store, no tree sum).
-//! The bridge's default ensemble (8 members of 6 x 8 swish units plus the skip's pair) takes
-//! about 320 ns this way against about 525 ns in the chunked kernels, on a 2-core AMD Zen 3
-//! host (`grf-infer bench` times both in one run).
+//! The bridge's default ensemble (8 members of 6 x 8 swish units plus the skip's pair) is the
+//! case this layout is for; `grf-infer bench` times it against the chunked kernels in one run.
 //!
 //! The members are found at load from the zero pattern alone (`Lanes::detect`): hidden units
 //! joined by a nonzero weight between consecutive hidden layers belong to one member (connected

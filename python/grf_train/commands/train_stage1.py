@@ -41,13 +41,10 @@ HELP = "train the stage-1 GRF network on simulated logs (adaptive batch, split b
 
 #: The ``--quick`` profile: training rows (random subset), epochs, wall budget (s), fixed batch,
 #: peak learning rate (cosine decay), validation rows, and the loss weight of the rows outside
-#: settled stance (flight, landings, stops). 45 epochs (33 s here) rather than 30 (23 s): on
-#: the authors' robot's 400k sine grid, better on the independent sine runs, random sines and
-#: both RaiSim sets (docs/results.md). The budget keeps the command under 2 minutes on a slow
-#: machine, where the cosine decay follows it instead of the epochs (``anneal_by_time``): on a
-#: day when this machine's CPU ran 2.5x slower, the acceptance form trained 30 epochs in 72 s,
-#: 88 s for the whole command, held-out RMSE 0.0064 N (0.0079 N truncated without the time
-#: decay; with the earlier 100 s budget, 45 epochs, 119 s in all, 0.0048 N).
+#: settled stance (flight, landings, stops). The budget keeps the command under 2 minutes on a
+#: slow machine; when it binds, the cosine decay follows elapsed time instead of the epochs
+#: (``anneal_by_time``), so a truncated run still ends at a low learning rate. The figures that
+#: chose these numbers are in CHANGELOG.md and docs/results.md.
 QUICK_TRAIN_ROWS = 200_000
 QUICK_EPOCHS = 45
 QUICK_SECONDS = 70.0
@@ -56,14 +53,8 @@ QUICK_LR = 3e-3
 QUICK_VAL_ROWS = 20_000
 QUICK_OTHERS_WEIGHT = 1e-4
 #: Slow stance runs (``grf_train.slowset``) the ``--quick`` profile trains on besides the data,
-#: never held out (``--coverage-runs``); they share the row cap. The sine grid leaves the
-#: near-static, low-height poses of the RaiSim sets and the cubic moves thin. Measured on the
-#: acceptance form's sine grid (split seeds 0 / 1 / 2; held-out runs, cubic, RaiSim valid1,
-#: valid2 in N): without them 0.0048 / 0.079 / 0.0051, cubic 0.0099 / 0.0081 / 0.0103, valid1
-#: 0.021 / 0.0088 / 0.0074, valid2 0.058 / 0.018 / 0.031; with 16: 0.0047 / 0.031 / 0.0065,
-#: cubic 0.0033 / 0.0038 / 0.0042, valid1 0.0022 / 0.0012 / 0.0018, valid2 0.020 / 0.0083 /
-#: 0.0043, in the same 53-56 s per command. With 8 sharing the cap: valid2 0.049 on seed 0;
-#: with 8 on top of the cap: as good, but the 70 s budget bound (80 s per command).
+#: never held out (``--coverage-runs``); they share the row cap. They cover the near-static,
+#: low-height poses (the RaiSim sets, the cubic moves) that the sine grid leaves thin.
 QUICK_COVERAGE_RUNS = 16
 #: Name under which every run watches its held-out runs' collector rows (``grf_train.watch``).
 HELDOUT_WATCH = "held-out collector rows"
