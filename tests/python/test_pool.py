@@ -12,6 +12,9 @@ from grf_train.pool import worker_pool
 
 # Long enough that a pool drained on exit (the plain executor) would write the marker first.
 SLEEP_S = 15.0
+# How long a worker process may take to start its first task on a loaded machine (a deadline on
+# the wait, not a timing target).
+START_TIMEOUT_S = 120.0
 
 
 def sleep_then_mark(marker: str) -> str:
@@ -42,7 +45,9 @@ def test_an_interrupt_terminates_running_tasks_and_cancels_queued_ones(tmp_path:
     with pytest.raises(KeyboardInterrupt), worker_pool(1) as pool:
         running = pool.submit(started, str(begun))
         later = [pool.submit(sleep_then_mark, m) for m in queued]
+        deadline = time.monotonic() + START_TIMEOUT_S
         while not begun.exists():  # the first task is running in the worker
+            assert time.monotonic() < deadline, "the worker never started the first task"
             time.sleep(0.05)
         raise KeyboardInterrupt
     assert not (tmp_path / "begun.end").exists(), "the running task was waited for"

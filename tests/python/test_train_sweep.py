@@ -41,20 +41,25 @@ def ray_head() -> Iterator[tuple[str, dict[str, str]]]:
                    capture_output=True, timeout=120)
     token = str(Path(home, ".ray", "auth_token"))
     env["RAY_AUTH_TOKEN_PATH"] = token
-    port = _free_port()
-    node = subprocess.Popen(
-        [str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=1",
-         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={home}/ray"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
+    # The OS picks a free port, but another process may take it before Ray binds it: a head
+    # that exits at start is retried on a new port.
+    for attempt in range(3):
+        port = _free_port()
+        node = subprocess.Popen(
+            [str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=1",
+             "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={home}/ray"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         deadline = time.monotonic() + 120
-        while True:
+        while node.poll() is None:
             with contextlib.suppress(OSError):
                 socket.create_connection(("127.0.0.1", port), timeout=1).close()
                 break
-            assert node.poll() is None, "ray start --head exited"
             assert time.monotonic() < deadline, "the Ray head did not open its port in 120 s"
             time.sleep(0.2)
+        if node.poll() is None:
+            break
+        assert attempt < 2, "ray start --head exited on three ports"
+    try:
         yield f"127.0.0.1:{port}", {**os.environ, "RAY_AUTH_TOKEN_PATH": token}
     finally:
         node.send_signal(signal.SIGTERM)  # --block stops the node's processes on SIGTERM

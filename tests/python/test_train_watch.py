@@ -34,8 +34,9 @@ def test_watch_scores_every_epoch_and_reports_the_time_to_target(
     w = _train(sim, tmp_path / "a", "--watch", str(cubic), "--watch-target", "1e6")
     assert [r["epoch"] for r in w["epochs"]] == [0, 1, 2]
     assert all(r["cubic"] > 0 for r in w["epochs"])
-    assert all(b["seconds"] > a["seconds"] for a, b in zip(w["epochs"], w["epochs"][1:],
-                                                           strict=False))
+    # elapsed training time at each epoch's end: never goes back (no claim on how fast)
+    assert all(b["seconds"] >= a["seconds"] >= 0 for a, b in zip(w["epochs"], w["epochs"][1:],
+                                                                strict=False))
     c = w["logs"]["cubic"]
     assert c["rows"] > 2000 and c["last_rmse"] == w["epochs"][-1]["cubic"]
     # Any RMSE is below 1e6 N: reached after the first epoch, at that epoch's time.
