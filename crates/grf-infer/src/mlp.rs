@@ -4,6 +4,7 @@ use crate::act::Activation;
 use crate::error::LoadError;
 use crate::kernel::{self, Aligned, Isa, Layer, pad8};
 use crate::lanes::{LANES, Lanes};
+use leg_model::rng::SplitMix64;
 
 /// Upper bound on any layer width (inputs or outputs); larger networks are rejected at load.
 pub const MAX_WIDTH: usize = 4096;
@@ -310,7 +311,7 @@ impl Mlp {
 
 /// The layers of [`Mlp::random`] (torch layout).
 pub(crate) fn random_layers(sizes: &[usize], seed: u64) -> Vec<LinearSpec> {
-    let mut rng = SplitMix(seed);
+    let mut rng = SplitMix64::new(seed);
     sizes
         .windows(2)
         .map(|w| {
@@ -319,8 +320,8 @@ pub(crate) fn random_layers(sizes: &[usize], seed: u64) -> Vec<LinearSpec> {
             LinearSpec {
                 out_dim: o,
                 in_dim: i,
-                weight: (0..o * i).map(|_| rng.uniform() * k).collect(),
-                bias: (0..o).map(|_| rng.uniform() * k).collect(),
+                weight: (0..o * i).map(|_| rng.symmetric_f32() * k).collect(),
+                bias: (0..o).map(|_| rng.symmetric_f32() * k).collect(),
             }
         })
         .collect()
@@ -334,7 +335,7 @@ pub(crate) fn random_ensemble_layers(
     extra: usize,
     seed: u64,
 ) -> Vec<LinearSpec> {
-    let mut rng = SplitMix(seed);
+    let mut rng = SplitMix64::new(seed);
     let block: Vec<usize> = widths.iter().map(|w| members * w + extra).collect();
     // The block a hidden unit of a layer of member width `w` belongs to (`members`: extra).
     let owner = |unit: usize, w: usize| {
@@ -362,7 +363,7 @@ pub(crate) fn random_ensemble_layers(
                     let joined =
                         t == 0 || t == depth || owner(r, widths[t]) == owner(c, widths[t - 1]);
                     if joined {
-                        weight[r * i + c] = rng.uniform() * k;
+                        weight[r * i + c] = rng.symmetric_f32() * k;
                     }
                 }
             }
@@ -370,26 +371,8 @@ pub(crate) fn random_ensemble_layers(
                 out_dim: o,
                 in_dim: i,
                 weight,
-                bias: (0..o).map(|_| rng.uniform() * 0.5).collect(),
+                bias: (0..o).map(|_| rng.symmetric_f32() * 0.5).collect(),
             }
         })
         .collect()
-}
-
-/// SplitMix64: a tiny deterministic generator for random benchmark weights.
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [-1, 1).
-    fn uniform(&mut self) -> f32 {
-        ((self.next() >> 40) as f32 / (1u64 << 23) as f32) - 1.0
-    }
 }

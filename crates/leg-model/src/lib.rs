@@ -23,12 +23,13 @@
 //! Modules: [`robot`] (parameters, built-in robots, TOML/URDF loading, validation),
 //! [`effects`] (the vocabulary of physical effects), [`kinematics`] (FK, IK, Jacobian),
 //! [`dynamics`] (mass matrix, bias forces, implied GRF), [`trajectory`] (hip-height references),
-//! [`state`] (joint state samples).
+//! [`state`] (joint state samples), [`rng`] (seeded random numbers for every crate).
 
 pub mod dynamics;
 pub mod effects;
 pub mod error;
 pub mod kinematics;
+pub mod rng;
 pub mod robot;
 pub mod state;
 pub mod trajectory;

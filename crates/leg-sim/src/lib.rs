@@ -20,7 +20,6 @@
 
 pub mod error;
 pub mod plant;
-pub mod rng;
 pub mod run;
 pub mod sensors;
 pub mod sets;

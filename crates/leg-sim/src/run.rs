@@ -25,8 +25,8 @@ use rayon::prelude::*;
 
 use crate::error::SimError;
 use crate::plant::{Plant, PlantConfig};
-use crate::rng::splitmix64;
 use crate::sensors::Sensors;
+use leg_model::rng::splitmix64;
 
 /// Column names of simulated logs, in order.
 pub const COLUMNS: [&str; 14] = [

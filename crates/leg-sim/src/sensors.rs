@@ -13,7 +13,7 @@ use leg_model::Effects;
 
 use crate::error::SimError;
 use crate::plant::PlantState;
-use crate::rng::Rng;
+use leg_model::rng::Rng;
 
 /// What the controller and the log see at one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
