@@ -204,6 +204,8 @@ pub struct Prepared<B: CanBus> {
     pub driver: Driver<B>,
     /// The log writer thread.
     pub log_writer: Option<LogWriter>,
+    /// The log file (removed again when the start fails).
+    pub log_path: Option<PathBuf>,
     /// Messages to show before the loop starts (one line each).
     pub notes: Vec<String>,
     /// Simulated motors (simulator runs).
@@ -367,8 +369,14 @@ pub fn prepare(
         notes.push(n.clone());
     }
     let log_path = opts.log.clone().or_else(|| cfg.file.log.path.clone());
-    let (log, log_writer) = match &log_path {
-        Some(p) => {
+    let observer_names = estimators.observer_names().join(",");
+    // The log file is created last, once everything that can fail before the loop has
+    // succeeded (a failed start removes it again, see `execute`).
+    let start_logging =
+        |cfg: &Config| -> Result<(Option<LogProducer>, Option<LogWriter>), AppError> {
+            let Some(p) = &log_path else {
+                return Ok((None, None));
+            };
             let mut meta = BTreeMap::new();
             meta.insert("config_source".into(), cfg.source.clone());
             meta.insert(
@@ -385,7 +393,7 @@ pub fn prepare(
                     .map(|m| m.display().to_string())
                     .unwrap_or_default(),
             );
-            meta.insert("observers".into(), estimators.observer_names().join(","));
+            meta.insert("observers".into(), observer_names.clone());
             let (prod, writer) = start_log(
                 p,
                 cfg.file.log.queue,
@@ -394,13 +402,11 @@ pub fn prepare(
                 meta,
                 opts.overwrite,
             )?;
-            (Some(prod), Some(writer))
-        }
-        None => {
-            notes.push("no --log given: the run is not logged".into());
-            (None, None)
-        }
-    };
+            Ok((Some(prod), Some(writer)))
+        };
+    if log_path.is_none() {
+        notes.push("no --log given: the run is not logged".into());
+    }
     let realtime_priority = (!opts.no_realtime && !opts.fast).then_some(cfg.file.realtime.priority);
     if opts.sim {
         let mut robot = cfg.robot.clone();
@@ -425,10 +431,18 @@ pub fn prepare(
                     .join(", ")
             ));
         }
-        let (driver, sim) = prepare_sim_with(cfg, opts, Box::new(plant), estimators, log)?;
+        let (log, log_writer) = start_logging(&cfg)?;
+        let (driver, sim) = match prepare_sim_with(cfg, opts, Box::new(plant), estimators, log) {
+            Ok(x) => x,
+            Err(e) => {
+                discard_log(log_writer, log_path.as_deref());
+                return Err(e);
+            }
+        };
         return Ok(Prepared {
             driver,
             log_writer,
+            log_path,
             notes,
             sim: Some(sim),
             loadcell: None,
@@ -448,6 +462,7 @@ pub fn prepare(
     };
     let kind = cfg.file.motors.protocol;
     let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
+    let (log, log_writer) = start_logging(&cfg)?;
     let parts = DriverParts {
         bus: AnyBus::Socket(bus),
         protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
@@ -465,11 +480,22 @@ pub fn prepare(
     Ok(Prepared {
         driver: Driver::new(parts),
         log_writer,
+        log_path,
         notes,
         sim: None,
         loadcell,
         realtime_priority,
     })
+}
+
+/// Finish the writer of a log that holds no run and remove its file.
+fn discard_log(writer: Option<LogWriter>, path: Option<&std::path::Path>) {
+    if let Some(w) = writer {
+        let _ = w.finish(None);
+    }
+    if let Some(p) = path {
+        let _ = std::fs::remove_file(p);
+    }
 }
 
 /// What a finished run reports.
@@ -493,14 +519,23 @@ pub fn execute<B: CanBus>(
     for n in &p.notes {
         on_note(n);
     }
-    p.driver.start()?;
+    if let Err(e) = p.driver.start() {
+        // The motors were sent Disable; no log of a run that never ran is left behind (it
+        // would also block rerunning the same command).
+        if let Some(s) = &mut p.sim {
+            s.stop();
+        }
+        discard_log(p.log_writer.take(), p.log_path.as_deref());
+        return Err(e.into());
+    }
+    on_note("running: Ctrl-C, SIGTERM, SIGHUP or SIGQUIT stops safely (damping, then motors off)");
     let realtime = p.realtime_priority.map(make_realtime);
     if let Some(rt) = &realtime
         && !rt.warning.is_empty()
     {
         on_note(&rt.warning);
     }
-    let exit = p.driver.run();
+    let exit = p.driver.run_guarded();
     let stats = p.driver.stats().clone();
     if let Some(s) = &mut p.sim {
         s.stop();

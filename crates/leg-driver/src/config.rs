@@ -483,8 +483,22 @@ impl Config {
                 };
                 let t = std::fs::read_to_string(&p)
                     .map_err(|e| field("robot", format!("cannot read {}: {e}", p.display())))?;
-                toml::from_str::<Robot>(&t)
-                    .map_err(|e| field("robot", format!("{}: {e}", p.display())))?
+                // The parser's own message quotes the offending line; a wrong path (say a
+                // system file) must not be echoed, so only the reason and the line number.
+                toml::from_str::<Robot>(&t).map_err(|e| {
+                    let line = e
+                        .span()
+                        .map(|sp| t[..sp.start.min(t.len())].lines().count().max(1));
+                    field(
+                        "robot",
+                        format!(
+                            "{} is not a robot model TOML file{}: {}",
+                            p.display(),
+                            line.map(|l| format!(" (line {l})")).unwrap_or_default(),
+                            e.message().lines().next().unwrap_or("parse error")
+                        ),
+                    )
+                })?
             }
         };
         robot
@@ -498,6 +512,8 @@ impl Config {
         for (name, r) in &file.motor_models {
             r.validate(&format!("motor_models.{name}"))
                 .map_err(|e| field(&format!("motor_models.{name}"), e))?;
+            check_model(r)
+                .map_err(|(f, reason)| field(&format!("motor_models.{name}.{f}"), reason))?;
             models.insert(name.clone(), *r);
         }
         let resolve = |which: &str, m: &MotorConfig| -> Result<MotorRanges, ConfigError> {
@@ -679,6 +695,8 @@ impl Config {
                 ));
             }
         }
+        check_ranges(&file, &robot, [&hip_ranges, &knee_ranges], &pd, period)
+            .map_err(|(f, reason)| field(&f, reason))?;
         Ok(Self {
             file,
             source: source.to_string(),
@@ -689,6 +707,423 @@ impl Config {
             period,
         })
     }
+}
+
+/// Documented physical ranges of the numeric fields, SI units. `leg-driver check` (and every
+/// run) refuses a value outside them, naming the field. They bound what a leg of this kind can
+/// physically use, so a slip of units (mN m for N m, ms for s) or a stray digit is caught.
+pub mod range {
+    use std::f64::consts::TAU;
+    /// `limits.*.lower`, `limits.*.upper`: within one turn either way, rad.
+    pub const JOINT_ANGLE: (f64, f64) = (-TAU, TAU);
+    /// `limits.*.velocity`: (0, 200] rad/s.
+    pub const JOINT_VELOCITY: (f64, f64) = (0.0, 200.0);
+    /// `limits.*.torque`: (0, 1000] N m (and at most the joint's motor peak).
+    pub const JOINT_TORQUE: (f64, f64) = (0.0, 1000.0);
+    /// `pd.kp`: [0, 10000] N m/rad (and in `motor_pd` within the motor model's `kp_max`).
+    pub const KP: (f64, f64) = (0.0, 1e4);
+    /// `pd.kd`, `watchdog.damping_kd`: [0, 100] N m s/rad (and within the model's `kd_max`
+    /// where the motor applies it).
+    pub const KD: (f64, f64) = (0.0, 100.0);
+    /// `watchdog.motor_timeout`: [one control period, 100 ms], s.
+    pub const MOTOR_TIMEOUT_MAX: f64 = 0.1;
+    /// `watchdog.loadcell_stale`: (0, 10] s.
+    pub const LOADCELL_STALE: (f64, f64) = (0.0, 10.0);
+    /// `watchdog.nan_ticks`: 1..=1000 ticks.
+    pub const NAN_TICKS: (u32, u32) = (1, 1000);
+    /// `realtime.priority`: SCHED_FIFO priorities 1..=99.
+    pub const PRIORITY: (i32, i32) = (1, 99);
+    /// `homing.time`: (0, 60] s; `homing.settle`: [0, 60] s.
+    pub const HOMING_TIME: (f64, f64) = (0.0, 60.0);
+    /// `trajectory.frequency`: (0, 20] Hz.
+    pub const FREQUENCY: (f64, f64) = (0.0, 20.0);
+    /// `trajectory.move_time`: (0, 600] s.
+    pub const MOVE_TIME: (f64, f64) = (0.0, 600.0);
+    /// `transmission.*.gear_ratio`: [0.01, 1000].
+    pub const GEAR_RATIO: (f64, f64) = (0.01, 1000.0);
+    /// `transmission.knee_coupling`: [-5, 5].
+    pub const KNEE_COUPLING: (f64, f64) = (-5.0, 5.0);
+    /// `transmission.*.zero_offset`: [-100, 100] rad.
+    pub const ZERO_OFFSET: (f64, f64) = (-100.0, 100.0);
+    /// `loadcell.baud`: 300..=4000000 baud.
+    pub const BAUD: (u32, u32) = (300, 4_000_000);
+    /// `loadcell.null_samples`: 1..=100000.
+    pub const NULL_SAMPLES: (u32, u32) = (1, 100_000);
+    /// `loadcell.start_timeout`: (0, 600] s.
+    pub const START_TIMEOUT: (f64, f64) = (0.0, 600.0);
+    /// `loadcell.slope`: 0 < |slope| <= 1e6 N per count; `bias`, `known_load`: |x| <= 1e6 N.
+    pub const LOADCELL_FORCE: f64 = 1e6;
+    /// Motor models: |p_min|, |p_max| <= 1e4 rad; |v_min|, |v_max| <= 1e4 rad/s;
+    /// `kp_max` <= 1e5 N m/rad; `kd_max` <= 1e3 N m s/rad.
+    pub const MODEL_P: f64 = 1e4;
+    /// See [`MODEL_P`].
+    pub const MODEL_V: f64 = 1e4;
+    /// See [`MODEL_P`].
+    pub const MODEL_KP: f64 = 1e5;
+    /// See [`MODEL_P`].
+    pub const MODEL_KD: f64 = 1e3;
+    /// A motor model's torque encoding step, at the joint, may be at most this fraction of the
+    /// joint's torque limit.
+    pub const TORQUE_STEP_FRACTION: f64 = 0.01;
+}
+
+type FieldError = (String, String);
+
+/// `lo < v <= hi` (or `lo <= v` when `closed_low`), with a message naming the range.
+fn within(
+    name: &str,
+    v: f64,
+    r: (f64, f64),
+    closed_low: bool,
+    unit: &str,
+) -> Result<(), FieldError> {
+    let ok = v.is_finite() && (if closed_low { v >= r.0 } else { v > r.0 }) && v <= r.1;
+    if ok {
+        Ok(())
+    } else {
+        Err((
+            name.to_string(),
+            format!(
+                "{v} {unit} is outside the physical range {}{}, {}] {unit}",
+                if closed_low { "[" } else { "(" },
+                r.0,
+                r.1
+            ),
+        ))
+    }
+}
+
+fn within_int<T: PartialOrd + std::fmt::Display + Copy>(
+    name: &str,
+    v: T,
+    r: (T, T),
+) -> Result<(), FieldError> {
+    if v >= r.0 && v <= r.1 {
+        Ok(())
+    } else {
+        Err((
+            name.to_string(),
+            format!("{v} is outside {}..={}", r.0, r.1),
+        ))
+    }
+}
+
+/// Physical ranges of one custom motor model (field names relative to the model).
+fn check_model(r: &MotorRanges) -> Result<(), FieldError> {
+    for (k, v, lim, unit) in [
+        ("p_min", r.p_min, range::MODEL_P, "rad"),
+        ("p_max", r.p_max, range::MODEL_P, "rad"),
+        ("v_min", r.v_min, range::MODEL_V, "rad/s"),
+        ("v_max", r.v_max, range::MODEL_V, "rad/s"),
+        ("kp_max", r.kp_max, range::MODEL_KP, "N m/rad"),
+        ("kd_max", r.kd_max, range::MODEL_KD, "N m s/rad"),
+    ] {
+        if v.abs() > lim {
+            return Err((
+                k.to_string(),
+                format!("{v} {unit} is outside the physical range [-{lim}, {lim}] {unit}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every numeric field against its documented range ([`range`]), and the motor models against
+/// the limits they must honour. Errors are `(field, reason)`.
+fn check_ranges(
+    f: &DriverConfig,
+    robot: &Robot,
+    models: [&MotorRanges; 2],
+    pd: &PdConfig,
+    period: f64,
+) -> Result<(), FieldError> {
+    use crate::safety::Steps;
+    let tr = &f.transmission;
+    for (name, ax) in [
+        ("transmission.hip", &tr.hip),
+        ("transmission.knee", &tr.knee),
+    ] {
+        within(
+            &format!("{name}.gear_ratio"),
+            ax.gear_ratio,
+            range::GEAR_RATIO,
+            true,
+            "",
+        )?;
+        within(
+            &format!("{name}.zero_offset"),
+            ax.zero_offset,
+            range::ZERO_OFFSET,
+            true,
+            "rad",
+        )?;
+    }
+    within(
+        "transmission.knee_coupling",
+        tr.knee_coupling,
+        range::KNEE_COUPLING,
+        true,
+        "",
+    )?;
+    let joints = [("hip", &f.limits.hip), ("knee", &f.limits.knee)];
+    for (n, l) in joints {
+        within(
+            &format!("limits.{n}.lower"),
+            l.lower.get(),
+            range::JOINT_ANGLE,
+            true,
+            "rad",
+        )?;
+        within(
+            &format!("limits.{n}.upper"),
+            l.upper.get(),
+            range::JOINT_ANGLE,
+            true,
+            "rad",
+        )?;
+        within(
+            &format!("limits.{n}.velocity"),
+            l.velocity.get(),
+            range::JOINT_VELOCITY,
+            false,
+            "rad/s",
+        )?;
+        within(
+            &format!("limits.{n}.torque"),
+            l.torque.get(),
+            range::JOINT_TORQUE,
+            false,
+            "N m",
+        )?;
+    }
+    let motors = [("hip", &f.motors.hip), ("knee", &f.motors.knee)];
+    let model_field = |i: usize, k: &str| {
+        let m = &motors[i].1.model;
+        let custom = if f.motor_models.contains_key(m) {
+            format!("[motor_models.{m}]")
+        } else {
+            "built-in".to_string()
+        };
+        (
+            format!("motors.{}.model.{k}", motors[i].0),
+            format!("model `{m}` ({custom})"),
+        )
+    };
+    // Torque: the encoding step small against the limit, the limit within the motor's peak.
+    let cols = [tr.joint_torques([1.0, 0.0]), tr.joint_torques([0.0, 1.0])];
+    for i in 0..2 {
+        let step = Steps::of(models[i]).t;
+        for (j, (jn, l)) in joints.iter().enumerate() {
+            let at_joint = cols[i][j].abs() * step;
+            if at_joint > range::TORQUE_STEP_FRACTION * l.torque.get() {
+                let (fname, what) = model_field(i, "t_max");
+                return Err((
+                    fname,
+                    format!(
+                        "{what}: one step of its 12-bit torque field (t_max - t_min)/4095 is {at_joint:.4} N m at the {jn} joint, more than {}% of limits.{jn}.torque = {} N m (a torque range written in mN m?)",
+                        range::TORQUE_STEP_FRACTION * 100.0,
+                        l.torque.get()
+                    ),
+                ));
+            }
+        }
+        let r = models[i];
+        let peak = r.t_max.min(-r.t_min).max(0.0) * cols[i][i].abs();
+        let (jn, l) = joints[i];
+        if l.torque.get() > peak {
+            let (_, what) = model_field(i, "t_max");
+            return Err((
+                format!("limits.{jn}.torque"),
+                format!(
+                    "{} N m is above what the {jn} motor can apply at the joint ({peak} N m: {what} peak through the transmission)",
+                    l.torque.get()
+                ),
+            ));
+        }
+    }
+    // Angles and speeds the motors' replies can report at the joint limits.
+    let lo = [f.limits.hip.lower.get(), f.limits.knee.lower.get()];
+    let hi = [f.limits.hip.upper.get(), f.limits.knee.upper.get()];
+    for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+        let q = [[lo[0], hi[0]][a], [lo[1], hi[1]][b]];
+        let m = tr.motor_angles(q);
+        for i in 0..2 {
+            let r = models[i];
+            if !(r.p_min..=r.p_max).contains(&m[i]) {
+                let side = if [a, b][i] == 0 { "lower" } else { "upper" };
+                let (_, what) = model_field(i, "p_max");
+                return Err((
+                    format!("limits.{}.{side}", motors[i].0),
+                    format!(
+                        "at the joint limits the {} motor is at {:.3} rad, outside the position range its replies can report ({what}: [{}, {}] rad)",
+                        motors[i].0, m[i], r.p_min, r.p_max
+                    ),
+                ));
+            }
+        }
+    }
+    for (j, (jn, l)) in joints.iter().enumerate() {
+        let mut dq = [0.0; 2];
+        dq[j] = l.velocity.get();
+        let mv = tr.motor_rates(dq);
+        for i in 0..2 {
+            let r = models[i];
+            let vmax = r.v_max.min(-r.v_min);
+            if mv[i].abs() > vmax {
+                let (_, what) = model_field(i, "v_max");
+                return Err((
+                    format!("limits.{jn}.velocity"),
+                    format!(
+                        "{} rad/s makes the {} motor turn at {:.3} rad/s, beyond what its replies can report ({what}: {vmax} rad/s)",
+                        l.velocity.get(),
+                        motors[i].0,
+                        mv[i].abs()
+                    ),
+                ));
+            }
+        }
+    }
+    // Gains: physical, and encodable where the motor applies them.
+    within("pd.kp", pd.kp, range::KP, true, "N m/rad")?;
+    within("pd.kd", pd.kd, range::KD, true, "N m s/rad")?;
+    within(
+        "watchdog.damping_kd",
+        f.watchdog.damping_kd,
+        range::KD,
+        true,
+        "N m s/rad",
+    )?;
+    if f.motors.protocol.motor_side_gains() {
+        let g = [tr.hip.gear_ratio, tr.knee.gear_ratio];
+        for i in 0..2 {
+            let r = models[i];
+            let (kp_m, kd_m) = (pd.kp / (g[i] * g[i]), pd.kd / (g[i] * g[i]));
+            if f.motors.control == ControlMode::MotorPd {
+                for (name, v, max, k) in [
+                    ("pd.kp", kp_m, r.kp_max, "kp_max"),
+                    ("pd.kd", kd_m, r.kd_max, "kd_max"),
+                ] {
+                    if v > max {
+                        let (_, what) = model_field(i, k);
+                        return Err((
+                            name.to_string(),
+                            format!(
+                                "{v} at the {} motor (joint gain / gear_ratio^2) is beyond its encodable range ({what}: {k} = {max})",
+                                motors[i].0
+                            ),
+                        ));
+                    }
+                }
+            }
+            if f.watchdog.damping_kd > r.kd_max {
+                let (_, what) = model_field(i, "kd_max");
+                return Err((
+                    "watchdog.damping_kd".to_string(),
+                    format!(
+                        "{} N m s/rad is beyond the {} motor's encodable range ({what}: kd_max = {})",
+                        f.watchdog.damping_kd, motors[i].0, r.kd_max
+                    ),
+                ));
+            }
+        }
+    }
+    // Watchdog, real time, homing, trajectory, load cell.
+    let w = &f.watchdog;
+    within(
+        "watchdog.motor_timeout",
+        w.motor_timeout.get(),
+        (period - 1e-12, range::MOTOR_TIMEOUT_MAX),
+        true,
+        "s",
+    )
+    .map_err(|(n, r)| (n, format!("{r} (one control period to 100 ms)")))?;
+    within(
+        "watchdog.loadcell_stale",
+        w.loadcell_stale.get(),
+        range::LOADCELL_STALE,
+        false,
+        "s",
+    )?;
+    within_int("watchdog.nan_ticks", w.nan_ticks, range::NAN_TICKS)?;
+    within_int("realtime.priority", f.realtime.priority, range::PRIORITY)?;
+    within(
+        "homing.time",
+        f.homing.time.get(),
+        range::HOMING_TIME,
+        false,
+        "s",
+    )?;
+    within(
+        "homing.settle",
+        f.homing.settle.get(),
+        range::HOMING_TIME,
+        true,
+        "s",
+    )?;
+    let t = &f.trajectory;
+    within(
+        "trajectory.frequency",
+        t.frequency,
+        range::FREQUENCY,
+        false,
+        "Hz",
+    )?;
+    within(
+        "trajectory.move_time",
+        t.move_time.get(),
+        range::MOVE_TIME,
+        false,
+        "s",
+    )?;
+    let (h0, a) = (t.h0.get(), t.amplitude.get());
+    if !(a.is_finite() && a >= 0.0 && h0 - a > 0.0 && h0 + a < robot.reach()) {
+        return Err((
+            "trajectory.amplitude".to_string(),
+            format!(
+                "{a} m about h0 = {h0} m leaves the reachable hip heights (0, {}) m",
+                robot.reach()
+            ),
+        ));
+    }
+    if let Some(lc) = &f.loadcell {
+        within_int("loadcell.baud", lc.baud, range::BAUD)?;
+        within_int(
+            "loadcell.null_samples",
+            lc.null_samples,
+            range::NULL_SAMPLES,
+        )?;
+        within(
+            "loadcell.start_timeout",
+            lc.start_timeout.get(),
+            range::START_TIMEOUT,
+            false,
+            "s",
+        )?;
+        if lc.slope.abs() > range::LOADCELL_FORCE {
+            return Err((
+                "loadcell.slope".into(),
+                format!("{} N per count is outside 0 < |slope| <= 1e6", lc.slope),
+            ));
+        }
+        for (k, v) in [("bias", lc.bias), ("known_load", lc.known_load)] {
+            if !(v.is_finite() && v.abs() <= range::LOADCELL_FORCE) {
+                return Err((
+                    format!("loadcell.{k}"),
+                    format!("{v} N is outside [-1e6, 1e6] N"),
+                ));
+            }
+        }
+    }
+    if f.can.interface.is_empty() || f.can.interface.len() > 15 {
+        return Err((
+            "can.interface".into(),
+            format!(
+                "`{}` is not a network interface name (1 to 15 characters)",
+                f.can.interface
+            ),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -755,6 +1190,115 @@ mod tests {
         );
     }
 
+    #[test]
+    fn numbers_outside_their_physical_range_are_refused_naming_the_field() {
+        let mn_m = format!(
+            "{}\n[motor_models.mnm]\np_min = -12.5\np_max = 12.5\nv_min = -45.0\nv_max = 45.0\nt_min = -45000.0\nt_max = 45000.0\nkp_max = 500.0\nkd_max = 5.0\n",
+            EXAMPLE.replacen("model = \"seed\"", "model = \"mnm\"", 1)
+        );
+        let motor_pd = EXAMPLE.replace("control = \"host_pd\"", "control = \"motor_pd\"");
+        let cases: Vec<(String, &str)> = vec![
+            (EXAMPLE.replace("kp = 70.0", "kp = 1e9"), "pd.kp"),
+            (EXAMPLE.replace("kd = 2.5", "kd = 1e9"), "pd.kd"),
+            (motor_pd.replace("kp = 70.0", "kp = 600.0"), "pd.kp"),
+            (
+                EXAMPLE.replacen("velocity = \"30 rad/s\"", "velocity = 1e9", 1),
+                "limits.hip.velocity",
+            ),
+            (
+                EXAMPLE.replacen("lower = \"-170 deg\"", "lower = -1e6", 1),
+                "limits.hip.lower",
+            ),
+            (
+                EXAMPLE.replacen("upper = \"160 deg\"", "upper = 1e6", 1),
+                "limits.knee.upper",
+            ),
+            (
+                EXAMPLE.replacen("torque = \"13 N m\"", "torque = 1e9", 1),
+                "limits.hip.torque",
+            ),
+            (
+                EXAMPLE.replacen("torque = \"13 N m\"", "torque = 50.0", 1),
+                "limits.hip.torque",
+            ),
+            (
+                EXAMPLE.replace("damping_kd = 1.0", "damping_kd = 1e9"),
+                "watchdog.damping_kd",
+            ),
+            (
+                EXAMPLE.replace("priority = 80", "priority = 0"),
+                "realtime.priority",
+            ),
+            (
+                EXAMPLE.replace("priority = 80", "priority = 1000"),
+                "realtime.priority",
+            ),
+            (
+                EXAMPLE.replace("loadcell_stale = \"50 ms\"", "loadcell_stale = -1.0"),
+                "watchdog.loadcell_stale",
+            ),
+            (
+                EXAMPLE.replace("nan_ticks = 3", "nan_ticks = 0"),
+                "watchdog.nan_ticks",
+            ),
+            (
+                EXAMPLE.replace("nan_ticks = 3", "nan_ticks = 4000000000"),
+                "watchdog.nan_ticks",
+            ),
+            (
+                EXAMPLE.replace("motor_timeout = \"5 ms\"", "motor_timeout = \"999 ms\""),
+                "watchdog.motor_timeout",
+            ),
+            (
+                EXAMPLE.replace("\ntime = \"1 s\"", "\ntime = \"-1 s\""),
+                "homing.time",
+            ),
+            (
+                EXAMPLE.replace("amplitude = \"0.06 m\"", "amplitude = \"5 m\""),
+                "trajectory.amplitude",
+            ),
+            (
+                EXAMPLE.replace("frequency = 1.0", "frequency = nan"),
+                "trajectory.frequency",
+            ),
+            (
+                EXAMPLE.replace("hip = { gear_ratio = 1.0", "hip = { gear_ratio = 1e-9"),
+                "transmission.hip.gear_ratio",
+            ),
+            (
+                EXAMPLE.replace("knee_coupling = 1.0", "knee_coupling = 1e9"),
+                "transmission.knee_coupling",
+            ),
+            (
+                EXAMPLE.replace("baud = 115200", "baud = 0"),
+                "loadcell.baud",
+            ),
+            (mn_m, "motors.hip.model.t_max"),
+        ];
+        for (text, name) in cases {
+            assert_ne!(text, EXAMPLE, "{name}: the edit did not apply");
+            let m = err(&text);
+            assert!(m.contains(&format!("field `{name}`")), "{name}: {m}");
+        }
+    }
+
+    #[test]
+    fn a_robot_path_that_is_not_a_robot_file_is_not_echoed() {
+        let dir = tempfile::tempdir().unwrap();
+        let secret = dir.path().join("secret");
+        std::fs::write(&secret, "hunter2:x:0:0:do-not-print:/root:/bin/sh\n").unwrap();
+        let text = EXAMPLE.replace(
+            "robot = \"seed\"",
+            &format!("robot = \"{}\"", secret.display()),
+        );
+        let m = err(&text);
+        assert!(
+            m.contains("field `robot`") && m.contains("not a robot model"),
+            "{m}"
+        );
+        assert!(!m.contains("hunter2") && !m.contains("do-not-print"), "{m}");
+    }
+
     fn rmdx(example: &str) -> String {
         example
             .replace("protocol = \"mit\"", "protocol = \"rmdx_v3\"")
@@ -792,7 +1336,7 @@ mod tests {
         assert!(m.contains("motors.knee.id") && m.contains("1..=32"), "{m}");
 
         let custom = format!(
-            "{}\n[motor_models.mine]\np_min = -10.0\np_max = 10.0\nv_min = -10.0\nv_max = 10.0\nt_min = -9.0\nt_max = 9.0\nkp_max = 1.0\nkd_max = 1.0\ntorque_constant = 0.3\n",
+            "{}\n[motor_models.mine]\np_min = -10.0\np_max = 10.0\nv_min = -40.0\nv_max = 40.0\nt_min = -20.0\nt_max = 20.0\nkp_max = 1.0\nkd_max = 1.0\ntorque_constant = 0.3\n",
             rmdx(EXAMPLE).replace("model = \"rmd_x10_v3_7\"", "model = \"mine\"")
         );
         let m = err(&custom);

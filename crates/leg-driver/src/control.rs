@@ -3,6 +3,7 @@
 use crate::config::LimitsConfig;
 use crate::protocol::{MotorCommand, MotorRanges};
 use crate::record::fault;
+use crate::safety::{Seen, Steps, Window};
 use crate::transmission::Transmission;
 
 /// Limits of one joint in SI units.
@@ -28,6 +29,9 @@ pub struct Limits {
     /// Largest motor-side damping gain that keeps torque within limits at the velocity limit,
     /// N m s/rad.
     pub max_damping_kd: f64,
+    /// Joint torque one encoding step of the motors' torque fields can add, N m (hip, knee):
+    /// the host clips to the limit less this, so the torque the motor decodes stays within it.
+    pub torque_step: [f64; 2],
 }
 
 impl Limits {
@@ -57,10 +61,15 @@ impl Limits {
             .min(joints[1].torque)
             .min(motor_torque[0])
             .min(motor_torque[1]);
+        let t_steps = [Steps::of(ranges[0]).t, Steps::of(ranges[1]).t];
+        let cols = [tr.joint_torques([1.0, 0.0]), tr.joint_torques([0.0, 1.0])];
+        let torque_step =
+            [0, 1].map(|j| cols[0][j].abs() * t_steps[0] + cols[1][j].abs() * t_steps[1]);
         Self {
             joints,
             motor_torque,
             max_damping_kd: 0.5 * tmin / vmax,
+            torque_step,
         }
     }
 }
@@ -123,7 +132,7 @@ pub fn limit_torques(
     let mut clipped = false;
     let mut t = [0.0; 2];
     for i in 0..2 {
-        let lim = limits.joints[i].torque;
+        let lim = (limits.joints[i].torque - limits.torque_step[i]).max(0.0);
         t[i] = if tau[i].is_nan() {
             clipped = true;
             0.0
@@ -160,6 +169,94 @@ pub fn torque_command(t_motor: f64) -> MotorCommand {
         kd: 0.0,
         t_ff: t_motor,
     }
+}
+
+/// Motor-side gains `(kp, kd)` per motor for joint-space gains: the axis stiffness of a motor
+/// with gear ratio `g` is `g^2` times its own, so the joint gains are divided by `g^2`. The motor
+/// law is diagonal in the motor axes: with a knee coupling `c != 0` the joint-space stiffness is
+/// `Kp A^T A` (see [`crate::transmission`]), not `Kp`; the torque bound below holds either way.
+pub fn motor_gains(kp: f64, kd: f64, tr: &Transmission) -> [(f64, f64); 2] {
+    [tr.hip.gear_ratio, tr.knee.gear_ratio].map(|g| (kp / (g * g), kd / (g * g)))
+}
+
+/// Motor-side PD commands towards the joint references `q_d` (rad), `dq_d` (rad/s) with
+/// motor gains `gains` (see [`motor_gains`]), bounded so that the motor's own law, at every
+/// state in each motor's window around its reported state `seen`, keeps the joint torques
+/// within the limits (with one encoding step of every field of the motor models `ranges` to
+/// spare; targets clamped into their encodable ranges). The position and
+/// velocity targets are moved towards the reported state by a common factor until the
+/// torque fits; with no room left they equal the reported state, and when even then the gains
+/// on the motion the window allows would exceed a limit, the gains are scaled down too. Returns the commands, the
+/// joint torques they give at the reported state (N m) and whether the targets were pulled in.
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)] // hip/knee in parallel
+pub fn motor_pd_commands(
+    seen: [Seen; 2],
+    q_d: [f64; 2],
+    dq_d: [f64; 2],
+    gains: [(f64, f64); 2],
+    windows: [Window; 2],
+    ranges: [&MotorRanges; 2],
+    limits: &Limits,
+    tr: &Transmission,
+) -> ([MotorCommand; 2], [f64; 2], bool) {
+    // Targets the motors can decode (the encoder would clamp them anyway, changing the torque).
+    let mut mp = tr.motor_angles(q_d);
+    let mut mv = tr.motor_rates(dq_d);
+    let steps = ranges.map(Steps::of);
+    for i in 0..2 {
+        mp[i] = mp[i].clamp(ranges[i].p_min, ranges[i].p_max);
+        mv[i] = mv[i].clamp(ranges[i].v_min, ranges[i].v_max);
+    }
+    let mut ep = [0.0; 2];
+    let mut ev = [0.0; 2];
+    let mut u = [0.0; 2];
+    // Bound radius per motor: the part that scales with the gains (the state window and the
+    // targets' encoding steps) and the part that does not (gain and torque encoding steps).
+    let mut r_gain = [0.0; 2];
+    let mut r_fixed = [0.0; 2];
+    for i in 0..2 {
+        let (kp, kd) = gains[i];
+        let st = &steps[i];
+        ep[i] = mp[i] - seen[i].pos;
+        ev[i] = mv[i] - seen[i].vel;
+        u[i] = kp * ep[i] + kd * ev[i];
+        r_gain[i] = kp * (windows[i].dp + st.p) + kd * (windows[i].dv + st.v);
+        r_fixed[i] = st.kp * ep[i].abs() + st.kd * ev[i].abs() + st.t;
+    }
+    let cols = [tr.joint_torques([1.0, 0.0]), tr.joint_torques([0.0, 1.0])];
+    let at_joint = |j: usize, x: [f64; 2]| cols[0][j].abs() * x[0] + cols[1][j].abs() * x[1];
+    // s: how far towards the references the targets go; f: what is kept of the gains, below 1
+    // only when the gains alone, on the motion the window allows, would exceed a limit.
+    let mut s: f64 = 1.0;
+    let mut f: f64 = 1.0;
+    for j in 0..2 {
+        let centre = cols[0][j] * u[0] + cols[1][j] * u[1];
+        let lim = limits.joints[j].torque;
+        let room = lim - at_joint(j, r_gain) - at_joint(j, r_fixed);
+        if !(room > 0.0 && centre.is_finite()) {
+            s = 0.0;
+        } else if centre.abs() > room {
+            s = s.min(room / centre.abs());
+        }
+        let g = at_joint(j, r_gain);
+        let spare = lim - at_joint(j, r_fixed);
+        if g > 0.0 && g > spare {
+            f = f.min((spare / g).max(0.0) * (1.0 - 1e-9));
+        }
+    }
+    if !f.is_finite() {
+        f = 0.0;
+    }
+    let cmds = [0, 1].map(|i| MotorCommand {
+        p_des: seen[i].pos + s * ep[i],
+        v_des: seen[i].vel + s * ev[i],
+        kp: f * gains[i].0,
+        kd: f * gains[i].1,
+        t_ff: 0.0,
+    });
+    let s = s * f;
+    let tau = tr.joint_torques([s * u[0], s * u[1]]);
+    (cmds, tau, s < 1.0)
 }
 
 /// Motor-side damping: `tau = kd (0 - v)` in the motor, no position gain, no torque.
@@ -233,6 +330,185 @@ mod tests {
             let back = tr.joint_torques(tm);
             for i in 0..2 {
                 prop_assert!(back[i].abs() <= limits.joints[i].torque + 2.0 * lsb);
+            }
+        }
+    }
+
+    /// A random leg that `leg-driver check` would accept: MIT motor model, transmission,
+    /// limits within the model's reach, gains within its encodable range.
+    #[derive(Debug, Clone)]
+    struct Leg {
+        ranges: [MotorRanges; 2],
+        tr: Transmission,
+        limits: Limits,
+        kp: f64,
+        kd: f64,
+    }
+
+    fn any_leg() -> impl Strategy<Value = Leg> {
+        let model = (
+            5.0..100.0f64,
+            10.0..1000.0f64,
+            0.5..10.0f64,
+            5.0..20.0f64,
+            20.0..100.0f64,
+        )
+            .prop_map(|(t, kp, kd, p, v)| MotorRanges {
+                p_min: -p,
+                p_max: p,
+                v_min: -v,
+                v_max: v,
+                t_min: -t,
+                t_max: t,
+                kp_max: kp,
+                kd_max: kd,
+                torque_constant: None,
+                gear_ratio: None,
+            });
+        let axis = (
+            prop_oneof![Just(1.0), 1.0..10.0f64],
+            prop_oneof![Just(1.0), Just(-1.0)],
+            -0.5..0.5f64,
+        )
+            .prop_map(|(gear_ratio, direction, zero_offset)| {
+                crate::transmission::MotorAxis {
+                    gear_ratio,
+                    direction,
+                    zero_offset,
+                }
+            });
+        (
+            prop_oneof![Just(None), model.prop_map(Some)],
+            axis.clone(),
+            axis,
+            prop_oneof![Just(1.0), Just(0.0), -1.5..1.5f64],
+            prop::array::uniform2((0.3..2.5f64, 0.3..2.5f64, 1.0..30.0f64, 0.05..1.0f64)),
+            (0.0..1.0f64, 0.0..1.0f64),
+        )
+            .prop_filter_map(
+                "a config check refuses",
+                |(m, hip, knee, c, lim, (fkp, fkd))| {
+                    let r = m.unwrap_or(crate::protocol::builtin_motor_models()[0].1);
+                    let tr = Transmission {
+                        hip,
+                        knee,
+                        knee_coupling: c,
+                    };
+                    let cols = [tr.joint_torques([1.0, 0.0]), tr.joint_torques([0.0, 1.0])];
+                    let peak = [0, 1].map(|i| r.t_max * cols[i][i].abs());
+                    let cfg = LimitsConfig {
+                        hip: limits_of(lim[0], peak[0]),
+                        knee: limits_of(lim[1], peak[1]),
+                    };
+                    let limits = Limits::new(&cfg, [&r, &r], &tr);
+                    // The motors' replies can report every state within the joint limits.
+                    for q in [
+                        [-lim[0].0, -lim[1].0],
+                        [-lim[0].0, lim[1].1],
+                        [lim[0].1, -lim[1].0],
+                        [lim[0].1, lim[1].1],
+                    ] {
+                        if tr.motor_angles(q).iter().any(|m| m.abs() > r.p_max) {
+                            return None;
+                        }
+                    }
+                    let g2 = tr.hip.gear_ratio.powi(2).min(tr.knee.gear_ratio.powi(2));
+                    Some(Leg {
+                        ranges: [r, r],
+                        tr,
+                        limits,
+                        kp: fkp * r.kp_max * g2,
+                        kd: fkd * r.kd_max * g2,
+                    })
+                },
+            )
+    }
+
+    fn limits_of(l: (f64, f64, f64, f64), peak: f64) -> crate::config::JointLimits {
+        use crate::units::{NewtonMetres, RadPerSec, Radians};
+        crate::config::JointLimits {
+            lower: Radians::si(-l.0),
+            upper: Radians::si(l.1),
+            velocity: RadPerSec::si(l.2),
+            torque: NewtonMetres::si((l.3 * peak).max(0.5)),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4_000))]
+        /// Over random valid legs, states and references, in host-side PD, motor-side PD and
+        /// damping: the frames that leave the guard, decoded as the motor decodes them, make the
+        /// motor law apply joint torques within the limits at every state the motors may see;
+        /// and the controller's own commands never need the guard.
+        #[test]
+        fn no_frame_makes_the_motors_exceed_a_joint_torque_limit(
+            leg in any_leg(),
+            u in prop::array::uniform4(-1.2..1.2f64),
+            refs in prop::array::uniform4(-1.0..1.0f64),
+            corner in prop::array::uniform2(-1.0..1.0f64),
+        ) {
+            use crate::safety::{GuardContext, Seen, Steps, Window, guard_commands};
+            let Leg { ranges, tr, limits, kp, kd } = leg;
+            let proto = [MitProtocol::new(ranges[0]), MitProtocol::new(ranges[1])];
+            let j = &limits.joints;
+            let lerp = |b: &JointBounds, x: f64| 0.5 * (b.lower + b.upper) + x * 0.5 * (b.upper - b.lower);
+            // The true joint state (up to 20 % past the limits), the motors' view of it through
+            // their replies, and references inside the limits.
+            let q = [lerp(&j[0], u[0]), lerp(&j[1], u[1])];
+            let dq = [u[2] * j[0].velocity * 1.5, u[3] * j[1].velocity * 1.5];
+            let (mp, mv) = (tr.motor_angles(q), tr.motor_rates(dq));
+            let seen = [0, 1].map(|i| {
+                let f = proto[i].encode_reply(&crate::protocol::MotorReply {
+                    motor_id: 1, position: mp[i], velocity: mv[i], torque: 0.0, temperature: f64::NAN, fault: 0,
+                });
+                let r = proto[i].decode_reply(&f).unwrap();
+                Seen { pos: r.position, vel: r.velocity }
+            });
+            let steps = [Steps::of(&ranges[0]), Steps::of(&ranges[1])];
+            let windows = [0, 1].map(|i| Window::around(&seen[i], &steps[i], 0.001));
+            let qs = tr.joint_angles([seen[0].pos, seen[1].pos]);
+            let dqs = tr.joint_rates([seen[0].vel, seen[1].vel]);
+            let q_d = clamp_reference([lerp(&j[0], refs[0]), lerp(&j[1], refs[1])], &limits);
+            let dq_d = [refs[2] * j[0].velocity, refs[3] * j[1].velocity];
+            let host = {
+                let (_, tm, _) = limit_torques(host_pd(qs, dqs, q_d, dq_d, kp, kd), &limits, &tr);
+                [torque_command(tm[0]), torque_command(tm[1])]
+            };
+            let gains = motor_gains(kp, kd, &tr);
+            let (motor, _, _) = motor_pd_commands(seen, q_d, dq_d, gains, windows, [&ranges[0], &ranges[1]], &limits, &tr);
+            let damp = damping_command(1.0, &limits);
+            let ctx = GuardContext {
+                transmission: &tr,
+                limit: [j[0].torque, j[1].torque],
+                seen,
+                windows,
+            };
+            for (name, cmds, upstream) in [("host_pd", host, true), ("motor_pd", motor, true), ("damping", [damp, damp], false)] {
+                let mut frames = [proto[0].encode_command(1, &cmds[0]), proto[1].encode_command(2, &cmds[1])];
+                let v = guard_commands([&proto[0], &proto[1]], [1, 2], &mut frames, &ctx);
+                if upstream {
+                    prop_assert!(!v.acted(), "{name}: the guard had to act: {v:?}");
+                }
+                // The motor law, written out, at a state inside the window and at its corners.
+                for (sp, sv) in [(corner[0], corner[1]), (-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
+                    let mut tm = [0.0; 2];
+                    for i in 0..2 {
+                        if let Some((_, c)) = proto[i].decode_command(&frames[i]) {
+                            let p = seen[i].pos + sp * windows[i].dp;
+                            let v = seen[i].vel + sv * windows[i].dv;
+                            tm[i] = c.kp * (c.p_des - p) + c.kd * (c.v_des - v) + c.t_ff;
+                        } else {
+                            prop_assert!(proto[i].decode_special(&frames[i]).is_some());
+                        }
+                    }
+                    let tj = tr.joint_torques(tm);
+                    for k in 0..2 {
+                        prop_assert!(
+                            tj[k].abs() <= j[k].torque * (1.0 + 1e-9) + 1e-12,
+                            "{name}: joint {k} torque {} over the limit {}", tj[k], j[k].torque
+                        );
+                    }
+                }
             }
         }
     }

@@ -13,7 +13,8 @@ use thiserror::Error;
 use crate::can::{CanBus, CanError, CanFrame};
 use crate::config::{Config, ControlMode, StaleAction};
 use crate::control::{
-    Limits, check_state, clamp_reference, damping_command, host_pd, limit_torques, torque_command,
+    Limits, check_state, clamp_reference, damping_command, host_pd, limit_torques, motor_gains,
+    motor_pd_commands, torque_command,
 };
 use crate::estimators::EstimatorSet;
 use crate::latest::Latest;
@@ -21,6 +22,7 @@ use crate::mcaplog::LogProducer;
 use crate::protocol::{DecodeError, MotorCommand, MotorProtocol, Special};
 use crate::record::{Mode, TickRecord, fault};
 use crate::rt::{now_ns, sleep_until_ns};
+use crate::safety::{GuardContext, Seen, Steps, Verdict, Window, guard_commands};
 use crate::signals;
 use crate::stats::Histogram;
 use crate::transmission::Transmission;
@@ -44,6 +46,9 @@ pub enum DriverError {
     /// The trajectory's first pose is unreachable.
     #[error("trajectory: {0}")]
     Trajectory(#[from] leg_model::ModelError),
+    /// A stop was requested (signal or flag) while starting; the motors were sent Disable.
+    #[error("stop requested while starting: the motors were sent Disable")]
+    StoppedDuringStart,
 }
 
 /// Why the loop ended.
@@ -55,6 +60,9 @@ pub enum ExitReason {
     Stopped,
     /// A latched fault (the bits that latched).
     Fault(u32),
+    /// The loop panicked; it was caught at the loop's boundary and the motors were stopped
+    /// safely (damping, then Disable).
+    Panic,
 }
 
 /// Inputs of a driver.
@@ -114,7 +122,7 @@ pub struct LoopStats {
     /// Log records dropped (queue full).
     pub dropped: u64,
     /// How many ticks had each fault bit.
-    pub fault_ticks: [u64; 18],
+    pub fault_ticks: [u64; fault::NAMES.len()],
     /// Mode at exit.
     pub final_mode: Option<Mode>,
     /// Why the loop ended.
@@ -140,6 +148,7 @@ impl LoopStats {
                 Some(ExitReason::Finished) => "finished".to_string(),
                 Some(ExitReason::Stopped) => "stop requested".to_string(),
                 Some(ExitReason::Fault(b)) => format!("fault ({})", fault::describe(b)),
+                Some(ExitReason::Panic) => "panic in the loop (caught; safe stop)".to_string(),
                 None => "running".to_string(),
             },
             self.final_mode.map(Mode::name).unwrap_or("-"),
@@ -206,6 +215,9 @@ pub struct Driver<B: CanBus> {
     control: ControlMode,
     kp: f64,
     kd: f64,
+    motor_gains: [(f64, f64); 2],
+    steps: [Steps; 2],
+    guard_actions: u64,
     damping_kd: f64,
     timeout_ticks: u64,
     grace_ticks: u64,
@@ -269,6 +281,9 @@ impl<B: CanBus> Driver<B> {
             control: c.file.motors.control,
             kp: c.pd.kp,
             kd: c.pd.kd,
+            motor_gains: motor_gains(c.pd.kp, c.pd.kd, &tr),
+            steps: [Steps::of(&c.hip_ranges), Steps::of(&c.knee_ranges)],
+            guard_actions: 0,
             damping_kd: w.damping_kd,
             timeout_ticks: ticks(w.motor_timeout.get()).max(1),
             grace_ticks: ticks(w.grace.get()),
@@ -320,10 +335,27 @@ impl<B: CanBus> Driver<B> {
     }
 
     /// Enable both motors and wait for their first replies (the start pose). Call once before
-    /// [`Driver::run`]; may allocate.
+    /// [`Driver::run`]; may allocate. When anything fails after the first Enable went out, or
+    /// a stop is requested meanwhile, both motors are sent Disable before the error returns.
     pub fn start(&mut self) -> Result<(), DriverError> {
         let (h, _) = self.trajectory.sample(0.0);
         self.q_first = clamp_reference(kinematics::inverse(&self.robot, h)?, &self.limits);
+        let r = self.enable_and_wait();
+        if r.is_err() {
+            self.disable_now();
+        }
+        r
+    }
+
+    /// Send Disable to both motors a few times (best effort: errors are ignored).
+    fn disable_now(&mut self) {
+        for _ in 0..OFF_REPEATS {
+            let _ = self.send_special(Special::Disable);
+        }
+        self.mode = Mode::Off;
+    }
+
+    fn enable_and_wait(&mut self) -> Result<(), DriverError> {
         for i in 0..2 {
             let f = self.protocols[i].encode_special(self.motors[i].id, Special::Enable);
             self.bus.send(&f)?;
@@ -331,6 +363,9 @@ impl<B: CanBus> Driver<B> {
         let t_start = now_ns();
         let timeout_ms = 500;
         while !(self.motors[0].has_reply && self.motors[1].has_reply) {
+            if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
+                return Err(DriverError::StoppedDuringStart);
+            }
             if now_ns() - t_start > timeout_ms * 1_000_000 {
                 let i = if self.motors[0].has_reply { 1 } else { 0 };
                 return Err(DriverError::NoAnswer {
@@ -462,14 +497,45 @@ impl<B: CanBus> Driver<B> {
         bits
     }
 
+    /// What the host knows of each motor now, and the windows of states the motors may see.
+    fn seen(&self) -> ([Seen; 2], [Window; 2]) {
+        let seen = [0, 1].map(|i| Seen {
+            pos: self.motors[i].pos,
+            vel: self.motors[i].vel,
+        });
+        let w = [0, 1].map(|i| Window::around(&seen[i], &self.steps[i], self.period));
+        (seen, w)
+    }
+
+    /// Encode, pass through the output guard, send. A frame the guard had to limit sets (and
+    /// latches) [`fault::OUTPUT_LIMIT`].
     fn send_all(&mut self, cmds: &[MotorCommand; 2]) -> u32 {
         let mut bits = 0;
         self.expect_replies = 0;
-        for (i, c) in cmds.iter().enumerate() {
-            let f = self.protocols[i].encode_command(self.motors[i].id, c);
+        let mut frames =
+            [0, 1].map(|i| self.protocols[i].encode_command(self.motors[i].id, &cmds[i]));
+        let (seen, windows) = self.seen();
+        let ctx = GuardContext {
+            transmission: &self.transmission,
+            limit: [self.limits.joints[0].torque, self.limits.joints[1].torque],
+            seen,
+            windows,
+        };
+        let verdict = guard_commands(
+            [&*self.protocols[0], &*self.protocols[1]],
+            [self.motors[0].id, self.motors[1].id],
+            &mut frames,
+            &ctx,
+        );
+        if verdict != Verdict::Within {
+            bits |= fault::OUTPUT_LIMIT;
+            self.latched |= fault::OUTPUT_LIMIT;
+            self.guard_actions += 1;
+        }
+        for (i, f) in frames.iter().enumerate() {
             // Outstanding from now on, sent or not: a motor we cannot reach times out too.
             self.motors[i].pending = true;
-            match self.bus.send(&f) {
+            match self.bus.send(f) {
                 // A motor already past its watchdog is not waited for: its fault has latched.
                 Ok(()) if self.motors[i].silent_ticks > self.timeout_ticks => {}
                 Ok(()) => self.expect_replies += 1,
@@ -561,6 +627,49 @@ impl<B: CanBus> Driver<B> {
         }
     }
 
+    /// As [`Driver::run`], with a panic in the loop caught at its boundary and turned into the
+    /// safe stop (damping for the grace time where the motors damp on their own, then Disable):
+    /// the exit is then [`ExitReason::Panic`]. No allocation unless a panic happens.
+    pub fn run_guarded(&mut self) -> ExitReason {
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.run()));
+        match r {
+            Ok(e) => e,
+            Err(_) => {
+                self.emergency_stop();
+                ExitReason::Panic
+            }
+        }
+    }
+
+    /// The stop after a panic: nothing of the tick is trusted, only the encoders, the guard and
+    /// the bus. Motors that damp on their own (motor-side gains) get the damping command for
+    /// the grace time; torque-only motors would need fresh state for host damping, so they are
+    /// switched off at once. Then Disable, and the loop is over.
+    fn emergency_stop(&mut self) {
+        self.exit = Some(ExitReason::Panic);
+        self.mode = Mode::Damping;
+        if self.protocols.iter().all(|p| p.motor_side_gains()) {
+            let d = damping_command(self.damping_kd, &self.limits);
+            for _ in 0..self.grace_ticks {
+                let sent = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    self.send_all(&[d, d]);
+                }));
+                if sent.is_err() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_nanos(self.period_ns));
+                // Replies are not decoded (the decoder may be what panicked): drop them.
+                while let Ok(Some(_)) = self.bus.recv_timeout(Duration::ZERO) {}
+            }
+        }
+        self.disable_now();
+        self.stats.exit = Some(ExitReason::Panic);
+        self.stats.final_mode = Some(Mode::Off);
+        if let Some(log) = &self.log {
+            self.stats.dropped = log.dropped;
+        }
+    }
+
     /// Ask for a safe stop (damping, then motors off), as a signal does.
     pub fn request_stop(&self) {
         self.stop.store(true, Ordering::Relaxed);
@@ -577,6 +686,7 @@ impl<B: CanBus> Driver<B> {
     }
 
     /// One tick; true when the loop has ended.
+    #[allow(clippy::needless_range_loop)] // hip/knee arrays indexed in parallel
     fn tick_once(&mut self) -> bool {
         let deadline = self.t0_ns + self.tick * self.period_ns;
         let mut period_error: i64 = 0;
@@ -680,30 +790,41 @@ impl<B: CanBus> Driver<B> {
         match self.mode {
             Mode::Homing | Mode::Running => {
                 let state_ok = faults & fault::NAN_INPUT == 0;
-                let tau = if state_ok {
-                    host_pd(q, dq, q_d, dq_d, self.kp, self.kd)
-                } else {
-                    [0.0; 2]
-                };
-                let (tj, tm, clipped) = limit_torques(tau, &self.limits, &self.transmission);
-                if clipped && state_ok {
-                    faults |= fault::TORQUE_CLIPPED;
-                }
-                tau_joint = tj;
                 let cmds = match self.control {
-                    ControlMode::HostPd => [torque_command(tm[0]), torque_command(tm[1])],
+                    ControlMode::HostPd => {
+                        let tau = if state_ok {
+                            host_pd(q, dq, q_d, dq_d, self.kp, self.kd)
+                        } else {
+                            [0.0; 2]
+                        };
+                        let (tj, tm, clipped) =
+                            limit_torques(tau, &self.limits, &self.transmission);
+                        if clipped && state_ok {
+                            faults |= fault::TORQUE_CLIPPED;
+                        }
+                        tau_joint = tj;
+                        [torque_command(tm[0]), torque_command(tm[1])]
+                    }
                     ControlMode::MotorPd if state_ok => {
-                        let mp = self.transmission.motor_angles(q_d);
-                        let mv = self.transmission.motor_rates(dq_d);
-                        [0, 1].map(|i| MotorCommand {
-                            p_des: mp[i],
-                            v_des: mv[i],
-                            kp: self.kp,
-                            kd: self.kd,
-                            t_ff: 0.0,
-                        })
+                        let (seen, windows) = self.seen();
+                        let (cmds, tj, clipped) = motor_pd_commands(
+                            seen,
+                            q_d,
+                            dq_d,
+                            self.motor_gains,
+                            windows,
+                            [self.protocols[0].ranges(), self.protocols[1].ranges()],
+                            &self.limits,
+                            &self.transmission,
+                        );
+                        if clipped {
+                            faults |= fault::TORQUE_CLIPPED;
+                        }
+                        tau_joint = tj;
+                        cmds
                     }
                     ControlMode::MotorPd => {
+                        tau_joint = [0.0; 2];
                         let d = damping_command(self.damping_kd, &self.limits);
                         [d, d]
                     }
@@ -714,19 +835,23 @@ impl<B: CanBus> Driver<B> {
                 let d = damping_command(self.damping_kd, &self.limits);
                 let mut tm = [-d.kd * self.motors[0].vel, -d.kd * self.motors[1].vel];
                 let mut cmds = [d, d];
-                for i in 0..2 {
-                    if !self.protocols[i].motor_side_gains() {
-                        // A torque-only protocol (RMD-X): the same damping law on the host,
-                        // from the last reply; a motor silent past the watchdog gets no torque.
-                        let lim = self.limits.motor_torque[i];
-                        tm[i] = if self.motors[i].silent_ticks > self.timeout_ticks
-                            || !tm[i].is_finite()
-                        {
-                            0.0
-                        } else {
-                            tm[i].clamp(-lim, lim)
-                        };
-                        cmds[i] = torque_command(tm[i]);
+                let host_side = [0, 1].map(|i| !self.protocols[i].motor_side_gains());
+                if host_side[0] || host_side[1] {
+                    // A torque-only protocol (RMD-X): the same damping law on the host, from
+                    // the last reply, within the joint limits; a motor silent past the
+                    // watchdog gets no torque.
+                    for i in 0..2 {
+                        if self.motors[i].silent_ticks > self.timeout_ticks || !tm[i].is_finite() {
+                            tm[i] = 0.0;
+                        }
+                    }
+                    let want = self.transmission.joint_torques(tm);
+                    let (_, limited, _) = limit_torques(want, &self.limits, &self.transmission);
+                    for i in 0..2 {
+                        if host_side[i] {
+                            tm[i] = limited[i];
+                            cmds[i] = torque_command(tm[i]);
+                        }
                     }
                 }
                 tau_joint = self.transmission.joint_torques(tm);
@@ -740,6 +865,10 @@ impl<B: CanBus> Driver<B> {
             }
         }
         self.last_tau = tau_joint;
+        if faults & fault::OUTPUT_LIMIT != 0 {
+            let bits = self.latched;
+            self.enter_damping(ExitReason::Fault(bits));
+        }
 
         // Estimators (after sending: they do not delay the command).
         let js = JointState {

@@ -7,7 +7,7 @@
 //!
 //! Modules: [`can`] (bus trait, SocketCAN, mock with fault injection), [`protocol`] (motor
 //! protocols), [`transmission`], [`loadcell`], [`config`], [`control`] (PD and limits),
-//! [`driver`] (the loop), [`sim`] (simulated motors), [`mcaplog`] (logging and reading),
+//! [`driver`] (the loop), [`safety`] (the output guard), [`sim`] (simulated motors), [`mcaplog`] (logging and reading),
 //! [`export`] (measured-log CSV), [`estimators`], [`rt`] (timing, real-time setup).
 
 #![warn(missing_docs)]
@@ -26,6 +26,7 @@ pub mod mcaplog;
 pub mod protocol;
 pub mod record;
 pub mod rt;
+pub mod safety;
 pub mod signals;
 pub mod sim;
 pub mod stats;

@@ -1,5 +1,6 @@
 //! `leg-driver`: the robot-side binary (see the crate description).
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -7,6 +8,7 @@ use clap::{Parser, Subcommand};
 use leg_driver::app::{RunOptions, execute, prepare};
 use leg_driver::driver::ExitReason;
 use leg_driver::export::export_csv;
+use leg_driver::record::Mode;
 
 #[derive(Parser)]
 #[command(
@@ -69,10 +71,16 @@ fn run() -> anyhow::Result<()> {
         Cmd::Run(opts) => {
             leg_driver::signals::install();
             let prepared = prepare(&opts, Some(&leg_observers::boxed))?;
-            let outcome = execute(prepared, &mut |n| eprintln!("leg-driver: {n}"))?;
-            println!("{}", outcome.stats.report());
+            // After a SIGHUP the terminal may be gone: output that cannot be written is dropped
+            // rather than turned into a panic after the motors have stopped.
+            let outcome = execute(prepared, &mut |n| {
+                let _ = writeln!(std::io::stderr(), "leg-driver: {n}");
+            })?;
+            let mut out = std::io::stdout().lock();
+            let _ = writeln!(out, "{}", outcome.stats.report());
             if let Some(rt) = &outcome.realtime {
-                println!(
+                let _ = writeln!(
+                    out,
                     "real time: SCHED_FIFO {}, memory locked {}",
                     if rt.fifo { "yes" } else { "no" },
                     if rt.mlocked { "yes" } else { "no" }
@@ -84,15 +92,24 @@ fn run() -> anyhow::Result<()> {
                     .as_ref()
                     .map(|p| p.display().to_string())
                     .unwrap_or_default();
-                println!("log: {n} tick records written to {path}");
+                let _ = writeln!(out, "log: {n} tick records written to {path}");
             }
-            if let ExitReason::Fault(bits) = outcome.exit {
-                anyhow::bail!(
+            if let Some(sig) = leg_driver::signals::last_signal() {
+                let _ = writeln!(out, "stopped by {sig}");
+            }
+            let mode = outcome.stats.final_mode.map(Mode::name).unwrap_or("-");
+            let _ = writeln!(out, "final mode: {mode}");
+            let _ = out.flush();
+            match outcome.exit {
+                ExitReason::Fault(bits) => anyhow::bail!(
                     "stopped on a fault: {}",
                     leg_driver::record::fault::describe(bits)
-                );
+                ),
+                ExitReason::Panic => {
+                    anyhow::bail!("the loop panicked; the motors were stopped safely")
+                }
+                _ => Ok(()),
             }
-            Ok(())
         }
         Cmd::Export {
             log,

@@ -68,9 +68,12 @@ pub mod fault {
     pub const SEND_FAILED: u32 = 1 << 16;
     /// A stop was requested (signal).
     pub const STOP_REQUESTED: u32 = 1 << 17;
+    /// The output guard found a command frame whose decoded torque could exceed a joint's
+    /// torque limit and sent a limited command (or Disable) instead (see `crate::safety`).
+    pub const OUTPUT_LIMIT: u32 = 1 << 18;
 
     /// Names of the bits, in bit order.
-    pub const NAMES: [&str; 18] = [
+    pub const NAMES: [&str; 19] = [
         "hip_timeout",
         "knee_timeout",
         "can_error_frame",
@@ -89,11 +92,17 @@ pub mod fault {
         "deadline_miss",
         "send_failed",
         "stop_requested",
+        "output_limit",
     ];
 
     /// Bits that latch the loop into damping.
-    pub const LATCHING: u32 =
-        HIP_TIMEOUT | KNEE_TIMEOUT | MOTOR_FAULT | POSITION_LIMIT | VELOCITY_LIMIT | BUS_OFF;
+    pub const LATCHING: u32 = HIP_TIMEOUT
+        | KNEE_TIMEOUT
+        | MOTOR_FAULT
+        | POSITION_LIMIT
+        | VELOCITY_LIMIT
+        | BUS_OFF
+        | OUTPUT_LIMIT;
 
     /// Write the names of the set bits, comma-separated, into `out`.
     pub fn describe(bits: u32) -> String {

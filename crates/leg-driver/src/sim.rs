@@ -155,6 +155,17 @@ impl SimPlant for FreeJoints {
 /// Shared outputs of the simulated motors.
 #[derive(Debug, Default)]
 pub struct SimShared {
+    /// Largest absolute joint torque the motors applied so far, N m (hip, knee; `f64` bits):
+    /// what the motors decoded from the wire, through their own law and saturation, mapped
+    /// through the transmission. Read with [`SimShared::max_applied`].
+    pub max_applied_bits: [AtomicU64; 2],
+    /// Whether each motor is enabled (hip, knee): set by Enable, cleared by Disable.
+    pub enabled: [AtomicBool; 2],
+    /// Plant steps in which the motors applied what they decoded (enabled or not).
+    pub commands: AtomicU64,
+    /// External joint torque added to the plant, N m (hip, knee; `f64` bits): tests push a
+    /// joint past its limits with it. Set with [`SimShared::set_disturbance`].
+    pub disturbance_bits: [AtomicU64; 2],
     /// Simulated load cell: force (N) and raw (NaN).
     pub loadcell: Arc<Latest<2>>,
     /// Ground truth: `[grf, grf_x, z, contact]`.
@@ -169,6 +180,29 @@ pub struct SimShared {
     pub inject_nan: AtomicBool,
     /// Stop the thread.
     pub stop: AtomicBool,
+}
+
+impl SimShared {
+    /// Largest absolute joint torque the motors applied so far, N m (hip, knee).
+    pub fn max_applied(&self) -> [f64; 2] {
+        [0, 1].map(|i| f64::from_bits(self.max_applied_bits[i].load(Ordering::Relaxed)))
+    }
+
+    /// Add an external joint torque (N m, hip and knee) to the plant from the next step on.
+    pub fn set_disturbance(&self, tau: [f64; 2]) {
+        for (b, t) in self.disturbance_bits.iter().zip(tau) {
+            b.store(t.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    fn record_applied(&self, tau: [f64; 2]) {
+        for (b, t) in self.max_applied_bits.iter().zip(tau) {
+            // Non-negative floats order as their bit patterns; NaN (all bits high) sorts last.
+            let a = if t.is_nan() { f64::INFINITY } else { t.abs() };
+            b.fetch_max(a.to_bits(), Ordering::Relaxed);
+        }
+        self.commands.fetch_add(1, Ordering::Relaxed);
+    }
 }
 
 /// Settings of the simulated motors.
@@ -232,9 +266,12 @@ fn run_sim_motors(mut s: SimMotorsSetup, shared: &SimShared) {
         );
     };
     publish(&out, 0);
-    while !shared.stop.load(Ordering::Relaxed) {
+    loop {
+        // A stop is honoured once no frame is waiting, so the last frames the driver sent
+        // (its Disable) are still acted on.
         let frame = match s.bus.recv_timeout(Duration::from_millis(20)) {
             Ok(Some(f)) => f,
+            _ if shared.stop.load(Ordering::Relaxed) => break,
             Ok(None) | Err(CanError::ErrorFrame { .. }) => continue,
             Err(CanError::BusOff) => {
                 std::thread::sleep(Duration::from_millis(1));
@@ -258,6 +295,7 @@ fn run_sim_motors(mut s: SimMotorsSetup, shared: &SimShared) {
                 }
                 Special::SetZero => {}
             }
+            shared.enabled[i].store(enabled[i], Ordering::Relaxed);
             reply(&mut s, i, &out, shared, Some(sp));
             continue;
         }
@@ -304,7 +342,9 @@ fn step(
         }
     }
     let tau = s.transmission.joint_torques(tm);
-    let mut o = s.plant.step(tau);
+    shared.record_applied(tau);
+    let dist = [0, 1].map(|i| f64::from_bits(shared.disturbance_bits[i].load(Ordering::Relaxed)));
+    let mut o = s.plant.step([tau[0] + dist[0], tau[1] + dist[1]]);
     if shared.inject_nan.load(Ordering::Relaxed) {
         o.grf_measured = f64::NAN;
     }

@@ -149,6 +149,38 @@ mod tests {
     }
 
     #[test]
+    fn known_values_with_reversed_motors_a_gear_and_offsets() {
+        // Hip: gear 2, direction -1, offset 0.1 rad; knee: direction -1, offset -0.2 rad;
+        // theta_knee = q1 + q2. Values worked by hand from the module's formulas.
+        let t = Transmission {
+            hip: MotorAxis {
+                gear_ratio: 2.0,
+                direction: -1.0,
+                zero_offset: 0.1,
+            },
+            knee: MotorAxis {
+                gear_ratio: 1.0,
+                direction: -1.0,
+                zero_offset: -0.2,
+            },
+            knee_coupling: 1.0,
+        };
+        let close =
+            |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12;
+        // hip motor (0.3 + 0.1) 2 (-1) = -0.8; knee motor (0.3 - 0.5 - 0.2) (-1) = 0.4.
+        assert!(close(t.motor_angles([0.3, -0.5]), [-0.8, 0.4]));
+        assert!(close(t.joint_angles([-0.8, 0.4]), [0.3, -0.5]));
+        // Rates: hip 1 * 2 * -1 = -2; knee (1 + 2) * -1 = -3.
+        assert!(close(t.motor_rates([1.0, 2.0]), [-2.0, -3.0]));
+        assert!(close(t.joint_rates([-2.0, -3.0]), [1.0, 2.0]));
+        // Torques: hip (2 - (-3)) (-1) / 2 = -2.5; knee -3 (-1) = 3.
+        assert!(close(t.motor_torques([2.0, -3.0]), [-2.5, 3.0]));
+        assert!(close(t.joint_torques([-2.5, 3.0]), [2.0, -3.0]));
+        // The zero pose: the motors report minus their offsets (scaled).
+        assert!(close(t.motor_angles([0.0, 0.0]), [-0.2, 0.2]));
+    }
+
+    #[test]
     fn torques_follow_the_transpose_and_conserve_power() {
         let t = Transmission {
             hip: MotorAxis {

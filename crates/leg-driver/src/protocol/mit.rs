@@ -231,6 +231,54 @@ mod tests {
     }
 
     #[test]
+    fn known_bytes_of_a_command_with_every_field_distinct() {
+        // Mini Cheetah ranges: p in [-12.5, 12.5] (16 bit), v in [-65, 65], kp in [0, 500],
+        // kd in [0, 5], t in [-18, 18] (12 bit); each field floor((x - min) (2^n - 1) / span):
+        // p 1.0 -> 35388 = 0x8a3c, v -3.0 -> 1953 = 0x7a1, kp 100 -> 819 = 0x333,
+        // kd 2.0 -> 1638 = 0x666, t 4.5 -> 2559 = 0x9ff. A swap of kp and kd, or of v and t,
+        // in both encoder and decoder changes these bytes.
+        let p = proto();
+        let cmd = MotorCommand {
+            p_des: 1.0,
+            v_des: -3.0,
+            kp: 100.0,
+            kd: 2.0,
+            t_ff: 4.5,
+        };
+        let f = p.encode_command(5, &cmd);
+        assert_eq!(f.id, 5);
+        assert_eq!(f.data, [0x8a, 0x3c, 0x7a, 0x13, 0x33, 0x66, 0x69, 0xff]);
+        let (_, back) = p.decode_command(&f).unwrap();
+        assert_eq!(back.p_des, 35388.0 * 25.0 / 65535.0 - 12.5);
+        assert_eq!(back.v_des, 1953.0 * 130.0 / 4095.0 - 65.0);
+        assert_eq!(back.kp, 819.0 * 500.0 / 4095.0);
+        assert_eq!(back.kd, 1638.0 * 5.0 / 4095.0);
+        assert_eq!(back.t_ff, 2559.0 * 36.0 / 4095.0 - 18.0);
+    }
+
+    #[test]
+    fn known_bytes_of_a_reply() {
+        // Motor 2 at -0.75 rad -> 30801 = 0x7851, 10 rad/s -> 2362 = 0x93a, -2.25 N m ->
+        // 1791 = 0x6ff: `[id][p15..8][p7..0][v11..4][v3..0 i11..8][i7..0]`.
+        let p = proto();
+        let bytes = [0x02, 0x78, 0x51, 0x93, 0xa6, 0xff];
+        let f = p.encode_reply(&MotorReply {
+            motor_id: 2,
+            position: -0.75,
+            velocity: 10.0,
+            torque: -2.25,
+            temperature: f64::NAN,
+            fault: 0,
+        });
+        assert_eq!(f.payload(), bytes);
+        let r = p.decode_reply(&CanFrame::new(0, &bytes)).unwrap();
+        assert_eq!(r.motor_id, 2);
+        assert_eq!(r.position, 30801.0 * 25.0 / 65535.0 - 12.5);
+        assert_eq!(r.velocity, 2362.0 * 130.0 / 4095.0 - 65.0);
+        assert_eq!(r.torque, 1791.0 * 36.0 / 4095.0 - 18.0);
+    }
+
+    #[test]
     fn out_of_range_and_nan_values_clamp() {
         let p = proto();
         let f = p.encode_command(

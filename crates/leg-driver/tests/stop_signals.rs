@@ -1,0 +1,141 @@
+//! Every stop is a safe stop: SIGINT, SIGHUP and SIGQUIT sent to `leg-driver run --sim` (as
+//! SIGTERM in `cli.rs`) damp, then switch the motors off, finish the log, and the output ends
+//! with `final mode: off`. The signal is sent once the driver says it is running (a handshake
+//! on its stderr), and every wait has a deadline.
+
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use leg_driver::mcaplog::read_log;
+use leg_driver::record::Mode;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_leg-driver"))
+}
+
+/// Wait for the child to exit within `deadline`; kill it and fail otherwise.
+fn wait_within(child: &mut Child, deadline: Duration, what: &str) -> std::process::ExitStatus {
+    let end = Instant::now() + deadline;
+    loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            return s;
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what}: still running after {deadline:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Start a real-time simulated run, wait until it reports running, send `sig`, and check the
+/// safe stop: exit 0, output ending with `final mode: off`, a finished log ending off.
+fn stop_with(sig: libc::c_int, name: &str) {
+    let dir = tempfile::Builder::new()
+        .prefix("leg-driver-signal-")
+        .tempdir()
+        .expect("temporary directory");
+    let log = dir.path().join("run.mcap");
+    let mut child = bin()
+        .args(["run", "--sim", "--duration", "20", "--no-realtime", "--log"])
+        .arg(&log)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn leg-driver");
+    // Handshake: the driver writes "running" to stderr once the motors answered.
+    let stderr = child.stderr.take().expect("stderr");
+    let (tx, rx) = mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            all.push_str(&line);
+            all.push('\n');
+            let _ = tx.send(line);
+        }
+        all
+    });
+    let end = Instant::now() + Duration::from_secs(30);
+    loop {
+        let left = end.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(l) if l.starts_with("leg-driver: running:") => break,
+            Ok(_) => {}
+            Err(_) => {
+                let _ = child.kill();
+                panic!("{name}: the driver never said it was running");
+            }
+        }
+    }
+    // SAFETY: signalling our own child.
+    unsafe {
+        libc::kill(child.id() as i32, sig);
+    }
+    let status = wait_within(&mut child, Duration::from_secs(30), name);
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_to_string(&mut stdout)
+        .expect("read stdout");
+    let stderr = reader.join().expect("stderr reader");
+    assert!(status.success(), "{name}: {status:?}\n{stdout}\n{stderr}");
+    assert!(
+        stdout.trim_end().ends_with("final mode: off"),
+        "{name}: {stdout}"
+    );
+    assert!(stdout.contains("stop requested"), "{name}: {stdout}");
+    assert!(
+        stdout.contains(&format!("stopped by {name}")),
+        "{name}: {stdout}"
+    );
+    let c = read_log(&log).expect("log");
+    assert!(c.complete, "{name}: log not finished");
+    assert!(c.ticks.iter().any(|r| r.mode == Mode::Damping), "{name}");
+    assert_eq!(c.ticks.last().expect("ticks").mode, Mode::Off, "{name}");
+}
+
+#[test]
+fn sighup_stops_safely() {
+    stop_with(libc::SIGHUP, "SIGHUP");
+}
+
+#[test]
+fn sigquit_stops_safely() {
+    stop_with(libc::SIGQUIT, "SIGQUIT");
+}
+
+#[test]
+fn sigint_stops_safely() {
+    stop_with(libc::SIGINT, "SIGINT");
+}
+
+#[test]
+fn a_run_that_cannot_open_its_bus_leaves_no_log_behind() {
+    // A robot run on a CAN interface that does not exist: refused before any file is made.
+    let dir = tempfile::Builder::new()
+        .prefix("leg-driver-start-")
+        .tempdir()
+        .expect("temporary directory");
+    let cfg = dir.path().join("robot.toml");
+    let text =
+        leg_driver::config::SIM_CONFIG.replace("interface = \"mock\"", "interface = \"nocan7\"");
+    std::fs::write(&cfg, text).expect("write config");
+    let log = dir.path().join("run.mcap");
+    let out = bin()
+        .args(["run", "--duration", "1", "--no-realtime", "--config"])
+        .arg(&cfg)
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("nocan7"), "{e}");
+    assert!(!log.exists(), "a failed start left {}", log.display());
+}
