@@ -162,6 +162,11 @@ pub struct RunOptions {
     /// (repeatable; replaces the config's estimator.observers).
     #[arg(long = "observer")]
     pub observers: Vec<String>,
+    /// A local unix socket an external E-stop script writes to: anything written to it
+    /// requests the safe stop (damping, then motors off). Any key on the controlling terminal
+    /// does the same when stdin is a terminal.
+    #[arg(long)]
+    pub stop_socket: Option<PathBuf>,
 }
 
 /// Errors of a run.

@@ -30,5 +30,6 @@ pub mod safety;
 pub mod signals;
 pub mod sim;
 pub mod stats;
+pub mod stopinput;
 pub mod transmission;
 pub mod units;

@@ -71,11 +71,21 @@ fn run() -> anyhow::Result<()> {
         Cmd::Run(opts) => {
             leg_driver::signals::install();
             let prepared = prepare(&opts, Some(&leg_observers::boxed))?;
+            // Restores the terminal and removes the socket when the run ends.
+            let stop_inputs =
+                leg_driver::stopinput::StopInputs::start(opts.stop_socket.as_deref(), true)?;
+            if stop_inputs.key_active() {
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "leg-driver: any key stops the run safely"
+                );
+            }
             // After a SIGHUP the terminal may be gone: output that cannot be written is dropped
             // rather than turned into a panic after the motors have stopped.
             let outcome = execute(prepared, &mut |n| {
                 let _ = writeln!(std::io::stderr(), "leg-driver: {n}");
             })?;
+            drop(stop_inputs);
             let mut out = std::io::stdout().lock();
             let _ = writeln!(out, "{}", outcome.stats.report());
             if let Some(rt) = &outcome.realtime {

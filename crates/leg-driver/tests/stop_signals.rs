@@ -1,6 +1,6 @@
 //! Every stop is a safe stop: SIGINT, SIGHUP and SIGQUIT sent to `leg-driver run --sim` (as
-//! SIGTERM in `cli.rs`) damp, then switch the motors off, finish the log, and the output ends
-//! with `final mode: off`. The signal is sent once the driver says it is running (a handshake
+//! SIGTERM in `cli.rs`), or a write to its `--stop-socket`, damp, then switch the motors off,
+//! finish the log, and the output ends with `final mode: off`. The signal is sent once the driver says it is running (a handshake
 //! on its stderr), and every wait has a deadline.
 
 use std::io::{BufRead, BufReader, Read};
@@ -31,17 +31,27 @@ fn wait_within(child: &mut Child, deadline: Duration, what: &str) -> std::proces
     }
 }
 
-/// Start a real-time simulated run, wait until it reports running, send `sig`, and check the
+/// How a test stops the run.
+enum Stop {
+    Signal(libc::c_int),
+    Socket,
+}
+
+/// Start a real-time simulated run, wait until it reports running, stop it, and check the
 /// safe stop: exit 0, output ending with `final mode: off`, a finished log ending off.
-fn stop_with(sig: libc::c_int, name: &str) {
+fn stop_with(how: Stop, name: &str) {
     let dir = tempfile::Builder::new()
         .prefix("leg-driver-signal-")
         .tempdir()
         .expect("temporary directory");
     let log = dir.path().join("run.mcap");
+    let sock = dir.path().join("estop.sock");
     let mut child = bin()
         .args(["run", "--sim", "--duration", "20", "--no-realtime", "--log"])
         .arg(&log)
+        .arg("--stop-socket")
+        .arg(&sock)
+        .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -71,11 +81,19 @@ fn stop_with(sig: libc::c_int, name: &str) {
             }
         }
     }
-    // SAFETY: signalling our own child.
-    unsafe {
-        libc::kill(child.id() as i32, sig);
+    match how {
+        // SAFETY: signalling our own child.
+        Stop::Signal(sig) => unsafe {
+            libc::kill(child.id() as i32, sig);
+        },
+        Stop::Socket => {
+            use std::io::Write;
+            let mut c = std::os::unix::net::UnixStream::connect(&sock).expect("connect");
+            c.write_all(b"stop\n").expect("write to the stop socket");
+        }
     }
     let status = wait_within(&mut child, Duration::from_secs(30), name);
+    assert!(!sock.exists(), "{name}: the stop socket was left behind");
     let mut stdout = String::new();
     child
         .stdout
@@ -90,10 +108,12 @@ fn stop_with(sig: libc::c_int, name: &str) {
         "{name}: {stdout}"
     );
     assert!(stdout.contains("stop requested"), "{name}: {stdout}");
-    assert!(
-        stdout.contains(&format!("stopped by {name}")),
-        "{name}: {stdout}"
-    );
+    if let Stop::Signal(_) = how {
+        assert!(
+            stdout.contains(&format!("stopped by {name}")),
+            "{name}: {stdout}"
+        );
+    }
     let c = read_log(&log).expect("log");
     assert!(c.complete, "{name}: log not finished");
     assert!(c.ticks.iter().any(|r| r.mode == Mode::Damping), "{name}");
@@ -102,17 +122,22 @@ fn stop_with(sig: libc::c_int, name: &str) {
 
 #[test]
 fn sighup_stops_safely() {
-    stop_with(libc::SIGHUP, "SIGHUP");
+    stop_with(Stop::Signal(libc::SIGHUP), "SIGHUP");
 }
 
 #[test]
 fn sigquit_stops_safely() {
-    stop_with(libc::SIGQUIT, "SIGQUIT");
+    stop_with(Stop::Signal(libc::SIGQUIT), "SIGQUIT");
 }
 
 #[test]
 fn sigint_stops_safely() {
-    stop_with(libc::SIGINT, "SIGINT");
+    stop_with(Stop::Signal(libc::SIGINT), "SIGINT");
+}
+
+#[test]
+fn a_write_to_the_stop_socket_stops_safely() {
+    stop_with(Stop::Socket, "stop socket");
 }
 
 #[test]

@@ -23,6 +23,7 @@ pub fn opts(duration: f64) -> RunOptions {
         effects: vec![],
         no_realtime: true,
         observers: vec![],
+        stop_socket: None,
     }
 }
 
