@@ -559,3 +559,121 @@ pub fn execute<B: CanBus>(
         realtime,
     })
 }
+
+/// Options of `leg-driver bringup` (also its command-line arguments).
+#[derive(Debug, Clone, clap::Args)]
+pub struct BringupOptions {
+    /// Driver configuration (robot.toml); with --sim and no --config the built-in sim config.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Bring up the simulator behind the mock CAN bus instead of the robot.
+    #[arg(long)]
+    pub sim: bool,
+    /// Seconds of live encoder read-back, motors commanded zero torque with zero gains.
+    #[arg(long, default_value_t = 3.0)]
+    pub watch: f64,
+    /// Set the current pose as the motors' zero (MIT set-zero), after the operator types
+    /// `zero`; then read back again.
+    #[arg(long)]
+    pub set_zero: bool,
+    /// Read back only: switch the motors off instead of the soft start into homing.
+    #[arg(long)]
+    pub no_move: bool,
+    /// Do not request SCHED_FIFO and mlockall.
+    #[arg(long)]
+    pub no_realtime: bool,
+    /// As for `run`: a local unix socket whose writes request the safe stop.
+    #[arg(long)]
+    pub stop_socket: Option<PathBuf>,
+}
+
+/// Bring-up of a robot (or the simulator): bus check; Enable and read back the encoders with
+/// zero torque and zero gains, printed every 0.1 s against the joint limits and refused when
+/// outside them; MIT set-zero only with `--set-zero` and `confirm` returning true; then the
+/// soft start (gains ramped from zero at the current pose) into homing and settling, and the
+/// safe stop. Lines for the operator go to `out`.
+pub fn bringup(
+    o: &BringupOptions,
+    out: &mut dyn FnMut(&str),
+    confirm: &mut dyn FnMut(&str) -> bool,
+) -> Result<LoopStats, AppError> {
+    if !(o.watch.is_finite() && o.watch > 0.0 && o.watch <= 600.0) {
+        return Err(AppError::Usage(
+            "--watch must be in (0, 600] seconds".into(),
+        ));
+    }
+    let run = RunOptions {
+        config: o.config.clone(),
+        sim: o.sim,
+        fast: false,
+        trajectory: TrajectoryKind::Hold,
+        duration: 0.0,
+        log: None,
+        overwrite: false,
+        model: None,
+        effects: vec![],
+        no_realtime: o.no_realtime,
+        observers: vec![],
+        stop_socket: None,
+    };
+    let mut p = prepare(&run, None)?;
+    let state = p.driver.bus_state();
+    match state {
+        crate::can::BusState::Active | crate::can::BusState::Warning => {
+            out(&format!("bus: {state:?}"))
+        }
+        _ => {
+            return Err(AppError::Usage(format!(
+                "bus check: the CAN controller is {state:?} (wiring, termination, bitrate?)"
+            )));
+        }
+    }
+    p.driver.start()?;
+    out("motors answer; the pose read back is within the joint limits");
+    let lim = *p.driver.limits();
+    let deg = |x: f64| x.to_degrees();
+    let line = |t: f64, q: [f64; 2], dq: [f64; 2]| {
+        format!(
+            "t {t:5.2} s  hip {:+8.2} deg [{:+.1}, {:+.1}]  knee {:+8.2} deg [{:+.1}, {:+.1}]  rates {:+.2} {:+.2} rad/s",
+            deg(q[0]),
+            deg(lim.joints[0].lower),
+            deg(lim.joints[0].upper),
+            deg(q[1]),
+            deg(lim.joints[1].lower),
+            deg(lim.joints[1].upper),
+            dq[0],
+            dq[1]
+        )
+    };
+    p.driver
+        .read_back(o.watch, 0.1, &mut |t, q, dq| out(&line(t, q, dq)))?;
+    if o.set_zero {
+        if confirm("set the current pose as the zero of both motors? type `zero` and Enter") {
+            p.driver.set_zero()?;
+            out("zero set; reading back again");
+            p.driver
+                .read_back(0.5, 0.1, &mut |t, q, dq| out(&line(t, q, dq)))?;
+        } else {
+            out("not zeroed");
+        }
+    }
+    let stats = if o.no_move {
+        p.driver.disable();
+        out("read-back only (--no-move): motors off");
+        p.driver.stats().clone()
+    } else {
+        out("soft start into homing");
+        if let Some(prio) = p.realtime_priority {
+            let rt = make_realtime(prio);
+            if !rt.warning.is_empty() {
+                out(&rt.warning);
+            }
+        }
+        p.driver.run_guarded();
+        p.driver.stats().clone()
+    };
+    if let Some(s) = &mut p.sim {
+        s.stop();
+    }
+    Ok(stats)
+}

@@ -268,6 +268,10 @@ impl Default for LogConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HomingConfig {
+    /// Soft start before homing: the pose read back at start is held while the PD gains ramp
+    /// from zero to their value over this time, s.
+    #[serde(default = "default_soft_start")]
+    pub soft_start: Seconds,
     /// Time of the joint-space move from the start pose to the trajectory's first pose, s.
     #[serde(default = "default_homing_time")]
     pub time: Seconds,
@@ -276,6 +280,9 @@ pub struct HomingConfig {
     pub settle: Seconds,
 }
 
+fn default_soft_start() -> Seconds {
+    Seconds::si(0.5)
+}
 fn default_homing_time() -> Seconds {
     Seconds::si(1.0)
 }
@@ -286,6 +293,7 @@ fn default_settle() -> Seconds {
 impl Default for HomingConfig {
     fn default() -> Self {
         Self {
+            soft_start: default_soft_start(),
             time: default_homing_time(),
             settle: default_settle(),
         }
@@ -733,7 +741,7 @@ pub mod range {
     pub const NAN_TICKS: (u32, u32) = (1, 1000);
     /// `realtime.priority`: SCHED_FIFO priorities 1..=99.
     pub const PRIORITY: (i32, i32) = (1, 99);
-    /// `homing.time`: (0, 60] s; `homing.settle`: [0, 60] s.
+    /// `homing.time`: (0, 60] s; `homing.settle`, `homing.soft_start`: [0, 60] s.
     pub const HOMING_TIME: (f64, f64) = (0.0, 60.0);
     /// `trajectory.frequency`: (0, 20] Hz.
     pub const FREQUENCY: (f64, f64) = (0.0, 20.0);
@@ -1056,6 +1064,13 @@ fn check_ranges(
     within(
         "homing.settle",
         f.homing.settle.get(),
+        range::HOMING_TIME,
+        true,
+        "s",
+    )?;
+    within(
+        "homing.soft_start",
+        f.homing.soft_start.get(),
         range::HOMING_TIME,
         true,
         "s",

@@ -1,5 +1,6 @@
-//! The 1 kHz loop: read replies, update the state, watchdogs and limits, reference (homing, then
-//! the trajectory), PD, send, estimators, log. After [`Driver::start`] nothing on the loop thread
+//! The 1 kHz loop: read replies, update the state, watchdogs and limits, reference (soft start
+//! at the pose read back at start with the gains ramping up from zero, homing, then the
+//! trajectory), PD, the output guard, send, estimators, log. After [`Driver::start`] nothing on the loop thread
 //! allocates, locks or does I/O other than the CAN bus itself (tested with a counting
 //! allocator).
 
@@ -46,6 +47,22 @@ pub enum DriverError {
     /// The trajectory's first pose is unreachable.
     #[error("trajectory: {0}")]
     Trajectory(#[from] leg_model::ModelError),
+    /// A joint angle read back at start is outside the joint limits (encoder zero or
+    /// transmission wrong); the motors were sent Disable.
+    #[error(
+        "{name} joint at {q:.4} rad ({:.1} deg) is outside its limits [{lower:.4}, {upper:.4}] rad (if the leg is not there: encoder zero or [transmission] wrong? see `leg-driver bringup --set-zero`)",
+        q.to_degrees()
+    )]
+    Implausible {
+        /// hip or knee.
+        name: &'static str,
+        /// The angle read back, rad.
+        q: f64,
+        /// Lower limit, rad.
+        lower: f64,
+        /// Upper limit, rad.
+        upper: f64,
+    },
     /// A stop was requested (signal or flag) while starting; the motors were sent Disable.
     #[error("stop requested while starting: the motors were sent Disable")]
     StoppedDuringStart,
@@ -225,6 +242,7 @@ pub struct Driver<B: CanBus> {
     loadcell_stale_s: f64,
     on_stale: StaleAction,
     trajectory: Trajectory,
+    soft_ticks: u64,
     homing_ticks: u64,
     settle_ticks: u64,
     run_ticks: u64,
@@ -291,6 +309,7 @@ impl<B: CanBus> Driver<B> {
             loadcell_stale_s: w.loadcell_stale.get(),
             on_stale: w.on_stale_loadcell,
             trajectory: p.trajectory,
+            soft_ticks: ticks(c.file.homing.soft_start.get()),
             homing_ticks: ticks(c.file.homing.time.get()).max(1),
             settle_ticks: ticks(c.file.homing.settle.get()),
             run_ticks: ticks(p.duration),
@@ -382,6 +401,32 @@ impl<B: CanBus> Driver<B> {
                 Err(e) => return Err(DriverError::Bus(e)),
             }
         }
+        self.check_pose()?;
+        self.rebase();
+        Ok(())
+    }
+
+    /// The read-back check: the joint angles the motors report must lie within the joint
+    /// limits (an encoder zero that is off, or a wrong transmission, shows here).
+    fn check_pose(&self) -> Result<(), DriverError> {
+        let q = self.joint_q();
+        for (i, name) in ["hip", "knee"].into_iter().enumerate() {
+            let b = &self.limits.joints[i];
+            if !(q[i] >= b.lower && q[i] <= b.upper) {
+                return Err(DriverError::Implausible {
+                    name,
+                    q: q[i],
+                    lower: b.lower,
+                    upper: b.upper,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Take the current pose as the start (soft start and homing begin here) and the current
+    /// time as the loop's time zero.
+    fn rebase(&mut self) {
         let q = self.joint_q();
         self.q_start = q;
         self.last_qd = q;
@@ -392,8 +437,99 @@ impl<B: CanBus> Driver<B> {
         for m in &mut self.motors {
             m.last_reply_ns = self.t0_ns;
             m.replies_tick = 0;
+            m.silent_ticks = 0;
+            m.pending = false;
+        }
+    }
+
+    /// Bring-up read-back: after [`Driver::start`], command zero torque with zero gains for
+    /// `seconds` s (paced by the clock, or by the replies in fast runs), calling `on_sample`
+    /// with the time (s), joint angles (rad) and rates (rad/s) every `every` s. Refuses (and
+    /// sends Disable) when a motor falls silent or an angle leaves the joint limits. May
+    /// allocate (it is not the loop).
+    pub fn read_back(
+        &mut self,
+        seconds: f64,
+        every: f64,
+        on_sample: &mut dyn FnMut(f64, [f64; 2], [f64; 2]),
+    ) -> Result<(), DriverError> {
+        let r = self.read_back_inner(seconds, every, on_sample);
+        if r.is_err() {
+            self.disable_now();
+        }
+        r
+    }
+
+    fn read_back_inner(
+        &mut self,
+        seconds: f64,
+        every: f64,
+        on_sample: &mut dyn FnMut(f64, [f64; 2], [f64; 2]),
+    ) -> Result<(), DriverError> {
+        let n = (seconds / self.period).round().max(1.0) as u64;
+        let every = ((every / self.period).round() as u64).max(1);
+        let t0 = now_ns();
+        let zero = torque_command(0.0);
+        for k in 0..n {
+            if !self.fast {
+                sleep_until_ns(t0 + k * self.period_ns);
+            }
+            if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
+                return Err(DriverError::StoppedDuringStart);
+            }
+            for m in &mut self.motors {
+                m.replies_tick = 0;
+            }
+            let _ = self.receive(now_ns());
+            for i in 0..2 {
+                let m = &mut self.motors[i];
+                if m.pending && m.replies_tick == 0 {
+                    m.silent_ticks += 1;
+                }
+                if m.silent_ticks > self.timeout_ticks {
+                    return Err(DriverError::NoAnswer {
+                        name: ["hip", "knee"][i],
+                        id: m.id,
+                        timeout_ms: (self.timeout_ticks as f64 * self.period * 1e3) as u64,
+                    });
+                }
+            }
+            self.check_pose()?;
+            if k % every == 0 {
+                on_sample(k as f64 * self.period, self.joint_q(), self.joint_dq());
+            }
+            let _ = self.send_all(&[zero, zero]);
+        }
+        // The last command's replies.
+        let _ = self.receive(now_ns());
+        self.rebase();
+        Ok(())
+    }
+
+    /// MIT set-zero: the motors take their current position as zero (persistently on most
+    /// firmware). Only for bring-up, after the operator confirmed; then read back again.
+    pub fn set_zero(&mut self) -> Result<(), DriverError> {
+        for i in 0..2 {
+            let f = self.protocols[i].encode_special(self.motors[i].id, Special::SetZero);
+            self.bus.send(&f)?;
         }
         Ok(())
+    }
+
+    /// Send Disable to both motors (bring-up without a move; best effort).
+    pub fn disable(&mut self) {
+        self.disable_now();
+        self.stats.final_mode = Some(Mode::Off);
+    }
+
+    /// The joint limits the driver enforces.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The state of the CAN controller (bring-up's bus check).
+    pub fn bus_state(&self) -> crate::can::BusState {
+        self.bus.state()
     }
 
     fn joint_q(&self) -> [f64; 2] {
@@ -570,8 +706,12 @@ impl<B: CanBus> Driver<B> {
 
     /// Reference at this tick: `(q_d, dq_d, h_d, t_traj)`.
     fn reference(&mut self) -> ([f64; 2], [f64; 2], f64, f64) {
-        let k = self.tick;
-        let t_traj = (k as f64 - (self.homing_ticks + self.settle_ticks) as f64) * self.period;
+        let t_traj = (self.tick as f64 - self.lead_ticks() as f64) * self.period;
+        // Soft start: hold the pose read back at start while the gains ramp up.
+        if self.tick < self.soft_ticks {
+            return (self.q_start, [0.0; 2], f64::NAN, t_traj);
+        }
+        let k = self.tick - self.soft_ticks;
         if k < self.homing_ticks {
             let s = k as f64 / self.homing_ticks as f64;
             let blend = 3.0 * s * s - 2.0 * s * s * s;
@@ -601,6 +741,20 @@ impl<B: CanBus> Driver<B> {
         let dq = kinematics::inverse_velocity(&self.robot, h, dh).unwrap_or([0.0; 2]);
         self.last_qd = q;
         (q, dq, h, t_traj)
+    }
+
+    /// Ticks before the trajectory starts: soft start, homing, settling.
+    fn lead_ticks(&self) -> u64 {
+        self.soft_ticks + self.homing_ticks + self.settle_ticks
+    }
+
+    /// The fraction of the PD gains in use: ramping from 0 to 1 over the soft start.
+    fn gain_ramp(&self) -> f64 {
+        if self.tick < self.soft_ticks {
+            self.tick as f64 / self.soft_ticks as f64
+        } else {
+            1.0
+        }
     }
 
     /// Run up to `max_ticks` ticks; returns the exit reason once the loop has ended (motors
@@ -771,12 +925,10 @@ impl<B: CanBus> Driver<B> {
 
         // Mode transitions by time.
         let (q_d, dq_d, h_d, t_traj) = self.reference();
-        if self.mode == Mode::Homing && self.tick >= self.homing_ticks + self.settle_ticks {
+        if self.mode == Mode::Homing && self.tick >= self.lead_ticks() {
             self.mode = Mode::Running;
         }
-        if self.mode == Mode::Running
-            && self.tick >= self.homing_ticks + self.settle_ticks + self.run_ticks
-        {
+        if self.mode == Mode::Running && self.tick >= self.lead_ticks() + self.run_ticks {
             self.enter_damping(ExitReason::Finished);
         }
         if self.mode == Mode::Damping && self.tick >= self.damping_since + self.grace_ticks {
@@ -792,8 +944,9 @@ impl<B: CanBus> Driver<B> {
                 let state_ok = faults & fault::NAN_INPUT == 0;
                 let cmds = match self.control {
                     ControlMode::HostPd => {
+                        let g = self.gain_ramp();
                         let tau = if state_ok {
-                            host_pd(q, dq, q_d, dq_d, self.kp, self.kd)
+                            host_pd(q, dq, q_d, dq_d, g * self.kp, g * self.kd)
                         } else {
                             [0.0; 2]
                         };
@@ -807,11 +960,13 @@ impl<B: CanBus> Driver<B> {
                     }
                     ControlMode::MotorPd if state_ok => {
                         let (seen, windows) = self.seen();
+                        let g = self.gain_ramp();
+                        let gains = self.motor_gains.map(|(kp, kd)| (g * kp, g * kd));
                         let (cmds, tj, clipped) = motor_pd_commands(
                             seen,
                             q_d,
                             dq_d,
-                            self.motor_gains,
+                            gains,
                             windows,
                             [self.protocols[0].ranges(), self.protocols[1].ranges()],
                             &self.limits,

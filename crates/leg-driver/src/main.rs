@@ -25,6 +25,9 @@ struct Cli {
 enum Cmd {
     /// Home, then follow a hip-height trajectory at 1 kHz; print loop statistics at exit.
     Run(RunOptions),
+    /// Bring a robot up: bus check, encoders read back with zero torque against the joint
+    /// limits, optional set-zero, then a soft start into homing and a safe stop.
+    Bringup(leg_driver::app::BringupOptions),
     /// Export a driver log to the project's measured-log CSV format.
     Export {
         /// The MCAP log.
@@ -116,6 +119,35 @@ fn run() -> anyhow::Result<()> {
                     leg_driver::record::fault::describe(bits)
                 ),
                 ExitReason::Panic => {
+                    anyhow::bail!("the loop panicked; the motors were stopped safely")
+                }
+                _ => Ok(()),
+            }
+        }
+        Cmd::Bringup(o) => {
+            leg_driver::signals::install();
+            // The terminal key stops only when stdin is not needed for the confirmation.
+            let _stop =
+                leg_driver::stopinput::StopInputs::start(o.stop_socket.as_deref(), !o.set_zero)?;
+            let stats = leg_driver::app::bringup(
+                &o,
+                &mut |l| {
+                    let _ = writeln!(std::io::stdout(), "{l}");
+                },
+                &mut |q| {
+                    let _ = write!(std::io::stderr(), "leg-driver: {q}: ");
+                    let mut line = String::new();
+                    std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "zero"
+                },
+            )?;
+            let mode = stats.final_mode.map(Mode::name).unwrap_or("-");
+            let _ = writeln!(std::io::stdout(), "final mode: {mode}");
+            match stats.exit {
+                Some(ExitReason::Fault(bits)) => anyhow::bail!(
+                    "stopped on a fault: {}",
+                    leg_driver::record::fault::describe(bits)
+                ),
+                Some(ExitReason::Panic) => {
                     anyhow::bail!("the loop panicked; the motors were stopped safely")
                 }
                 _ => Ok(()),

@@ -164,3 +164,58 @@ fn a_run_that_cannot_open_its_bus_leaves_no_log_behind() {
     assert!(e.contains("nocan7"), "{e}");
     assert!(!log.exists(), "a failed start left {}", log.display());
 }
+
+#[test]
+fn bringup_reads_back_asks_before_zeroing_and_soft_starts_into_homing() {
+    use std::io::Write;
+    // The simulated leg stands loaded on the ground and folds under zero torque: a short
+    // read-back. The operator answers "no": nothing is zeroed, then the soft start and homing.
+    let mut child = bin()
+        .args([
+            "bringup",
+            "--sim",
+            "--watch",
+            "0.1",
+            "--no-realtime",
+            "--set-zero",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn bringup");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(b"no\n")
+        .expect("answer");
+    let status = wait_within(&mut child, Duration::from_secs(60), "bringup");
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_to_string(&mut stdout)
+        .expect("stdout");
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .expect("stderr")
+        .read_to_string(&mut stderr)
+        .expect("stderr");
+    assert!(status.success(), "{stdout}\n{stderr}");
+    for words in [
+        "bus: Active",
+        "within the joint limits",
+        "hip",
+        "[-170.0, +170.0]",
+        "not zeroed",
+        "soft start into homing",
+    ] {
+        assert!(stdout.contains(words), "{words}: {stdout}");
+    }
+    assert!(stderr.contains("type `zero`"), "{stderr}");
+    assert!(stdout.trim_end().ends_with("final mode: off"), "{stdout}");
+}

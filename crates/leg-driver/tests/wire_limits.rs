@@ -461,3 +461,64 @@ impl MotorProtocol for PanicHip {
         self.inner.ranges()
     }
 }
+
+#[test]
+fn the_soft_start_holds_the_start_pose_while_the_gains_ramp_from_zero() {
+    let cfg = hold(|_| {});
+    let soft = (cfg.file.homing.soft_start.get() / cfg.period).round() as usize;
+    assert!(soft >= 50, "{soft}");
+    let (kp, kd) = (cfg.pd.kp, cfg.pd.kd);
+    let (mut d, sim, mut rx) = free_driver(cfg, 1.0);
+    // A push the ramping gains have to answer.
+    sim.shared.set_disturbance([2.0, -2.0]);
+    assert!(d.run_ticks(soft as u64 + 1).is_none());
+    let recs = drain(&mut rx);
+    let q0 = recs[0].q;
+    for (k, r) in recs[..soft].iter().enumerate() {
+        assert_eq!(r.mode, Mode::Homing);
+        assert_eq!(r.q_d, q0, "tick {k}: the reference holds the start pose");
+        let g = k as f64 / soft as f64;
+        for i in 0..2 {
+            let want = g * (kp * (r.q_d[i] - r.q[i]) + kd * (r.dq_d[i] - r.dq[i]));
+            assert!(
+                (r.tau[i] - want).abs() < 1e-9,
+                "tick {k}: {} vs {want}",
+                r.tau[i]
+            );
+        }
+    }
+    assert!(
+        recs[soft - 1].tau[0].abs() > 0.1,
+        "the gains answered the push"
+    );
+}
+
+#[test]
+fn a_start_pose_outside_the_joint_limits_is_refused_and_the_motors_disabled() {
+    use leg_driver::app::{RunOptions, execute, prepare};
+    let dir = tempfile::Builder::new()
+        .prefix("leg-driver-pose-")
+        .tempdir()
+        .expect("temporary directory");
+    let cfg = dir.path().join("narrow.toml");
+    // The simulated leg starts with the hip near 46 deg: a 10 deg upper limit excludes it.
+    let text =
+        leg_driver::config::SIM_CONFIG.replacen("upper = \"170 deg\"", "upper = \"10 deg\"", 1);
+    std::fs::write(&cfg, text).expect("write config");
+    let opts = RunOptions {
+        config: Some(cfg),
+        ..common::opts(1.0)
+    };
+    let p = prepare(&opts, None).unwrap();
+    let shared = p.sim.as_ref().unwrap().shared.clone();
+    let err = execute(p, &mut |_| {}).expect_err("the start must be refused");
+    let m = err.to_string();
+    assert!(
+        m.contains("hip joint") && m.contains("outside its limits"),
+        "{m}"
+    );
+    assert_eq!(
+        shared.enabled.each_ref().map(|e| e.load(Ordering::Relaxed)),
+        [false, false]
+    );
+}
