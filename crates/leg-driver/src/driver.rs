@@ -234,7 +234,6 @@ pub struct Driver<B: CanBus> {
     kd: f64,
     motor_gains: [(f64, f64); 2],
     steps: [Steps; 2],
-    guard_actions: u64,
     damping_kd: f64,
     timeout_ticks: u64,
     grace_ticks: u64,
@@ -301,7 +300,6 @@ impl<B: CanBus> Driver<B> {
             kd: c.pd.kd,
             motor_gains: motor_gains(c.pd.kp, c.pd.kd, &tr),
             steps: [Steps::of(&c.hip_ranges), Steps::of(&c.knee_ranges)],
-            guard_actions: 0,
             damping_kd: w.damping_kd,
             timeout_ticks: ticks(w.motor_timeout.get()).max(1),
             grace_ticks: ticks(w.grace.get()),
@@ -666,7 +664,6 @@ impl<B: CanBus> Driver<B> {
         if verdict != Verdict::Within {
             bits |= fault::OUTPUT_LIMIT;
             self.latched |= fault::OUTPUT_LIMIT;
-            self.guard_actions += 1;
         }
         for (i, f) in frames.iter().enumerate() {
             // Outstanding from now on, sent or not: a motor we cannot reach times out too.
