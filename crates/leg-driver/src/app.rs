@@ -162,6 +162,11 @@ pub struct RunOptions {
     /// (repeatable; replaces the config's estimator.observers).
     #[arg(long = "observer")]
     pub observers: Vec<String>,
+    /// A local unix socket an external E-stop script writes to: anything written to it
+    /// requests the safe stop (damping, then motors off). Any key on the controlling terminal
+    /// does the same when stdin is a terminal.
+    #[arg(long)]
+    pub stop_socket: Option<PathBuf>,
 }
 
 /// Errors of a run.
@@ -204,6 +209,8 @@ pub struct Prepared<B: CanBus> {
     pub driver: Driver<B>,
     /// The log writer thread.
     pub log_writer: Option<LogWriter>,
+    /// The log file (removed again when the start fails).
+    pub log_path: Option<PathBuf>,
     /// Messages to show before the loop starts (one line each).
     pub notes: Vec<String>,
     /// Simulated motors (simulator runs).
@@ -367,8 +374,14 @@ pub fn prepare(
         notes.push(n.clone());
     }
     let log_path = opts.log.clone().or_else(|| cfg.file.log.path.clone());
-    let (log, log_writer) = match &log_path {
-        Some(p) => {
+    let observer_names = estimators.observer_names().join(",");
+    // The log file is created last, once everything that can fail before the loop has
+    // succeeded (a failed start removes it again, see `execute`).
+    let start_logging =
+        |cfg: &Config| -> Result<(Option<LogProducer>, Option<LogWriter>), AppError> {
+            let Some(p) = &log_path else {
+                return Ok((None, None));
+            };
             let mut meta = BTreeMap::new();
             meta.insert("config_source".into(), cfg.source.clone());
             meta.insert(
@@ -385,7 +398,7 @@ pub fn prepare(
                     .map(|m| m.display().to_string())
                     .unwrap_or_default(),
             );
-            meta.insert("observers".into(), estimators.observer_names().join(","));
+            meta.insert("observers".into(), observer_names.clone());
             let (prod, writer) = start_log(
                 p,
                 cfg.file.log.queue,
@@ -394,13 +407,11 @@ pub fn prepare(
                 meta,
                 opts.overwrite,
             )?;
-            (Some(prod), Some(writer))
-        }
-        None => {
-            notes.push("no --log given: the run is not logged".into());
-            (None, None)
-        }
-    };
+            Ok((Some(prod), Some(writer)))
+        };
+    if log_path.is_none() {
+        notes.push("no --log given: the run is not logged".into());
+    }
     let realtime_priority = (!opts.no_realtime && !opts.fast).then_some(cfg.file.realtime.priority);
     if opts.sim {
         let mut robot = cfg.robot.clone();
@@ -425,10 +436,18 @@ pub fn prepare(
                     .join(", ")
             ));
         }
-        let (driver, sim) = prepare_sim_with(cfg, opts, Box::new(plant), estimators, log)?;
+        let (log, log_writer) = start_logging(&cfg)?;
+        let (driver, sim) = match prepare_sim_with(cfg, opts, Box::new(plant), estimators, log) {
+            Ok(x) => x,
+            Err(e) => {
+                discard_log(log_writer, log_path.as_deref());
+                return Err(e);
+            }
+        };
         return Ok(Prepared {
             driver,
             log_writer,
+            log_path,
             notes,
             sim: Some(sim),
             loadcell: None,
@@ -448,6 +467,7 @@ pub fn prepare(
     };
     let kind = cfg.file.motors.protocol;
     let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
+    let (log, log_writer) = start_logging(&cfg)?;
     let parts = DriverParts {
         bus: AnyBus::Socket(bus),
         protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
@@ -465,11 +485,22 @@ pub fn prepare(
     Ok(Prepared {
         driver: Driver::new(parts),
         log_writer,
+        log_path,
         notes,
         sim: None,
         loadcell,
         realtime_priority,
     })
+}
+
+/// Finish the writer of a log that holds no run and remove its file.
+fn discard_log(writer: Option<LogWriter>, path: Option<&std::path::Path>) {
+    if let Some(w) = writer {
+        let _ = w.finish(None);
+    }
+    if let Some(p) = path {
+        let _ = std::fs::remove_file(p);
+    }
 }
 
 /// What a finished run reports.
@@ -493,14 +524,23 @@ pub fn execute<B: CanBus>(
     for n in &p.notes {
         on_note(n);
     }
-    p.driver.start()?;
+    if let Err(e) = p.driver.start() {
+        // The motors were sent Disable; no log of a run that never ran is left behind (it
+        // would also block rerunning the same command).
+        if let Some(s) = &mut p.sim {
+            s.stop();
+        }
+        discard_log(p.log_writer.take(), p.log_path.as_deref());
+        return Err(e.into());
+    }
+    on_note("running: Ctrl-C, SIGTERM, SIGHUP or SIGQUIT stops safely (damping, then motors off)");
     let realtime = p.realtime_priority.map(make_realtime);
     if let Some(rt) = &realtime
         && !rt.warning.is_empty()
     {
         on_note(&rt.warning);
     }
-    let exit = p.driver.run();
+    let exit = p.driver.run_guarded();
     let stats = p.driver.stats().clone();
     if let Some(s) = &mut p.sim {
         s.stop();
@@ -518,4 +558,122 @@ pub fn execute<B: CanBus>(
         written,
         realtime,
     })
+}
+
+/// Options of `leg-driver bringup` (also its command-line arguments).
+#[derive(Debug, Clone, clap::Args)]
+pub struct BringupOptions {
+    /// Driver configuration (robot.toml); with --sim and no --config the built-in sim config.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Bring up the simulator behind the mock CAN bus instead of the robot.
+    #[arg(long)]
+    pub sim: bool,
+    /// Seconds of live encoder read-back, motors commanded zero torque with zero gains.
+    #[arg(long, default_value_t = 3.0)]
+    pub watch: f64,
+    /// Set the current pose as the motors' zero (MIT set-zero), after the operator types
+    /// `zero`; then read back again.
+    #[arg(long)]
+    pub set_zero: bool,
+    /// Read back only: switch the motors off instead of the soft start into homing.
+    #[arg(long)]
+    pub no_move: bool,
+    /// Do not request SCHED_FIFO and mlockall.
+    #[arg(long)]
+    pub no_realtime: bool,
+    /// As for `run`: a local unix socket whose writes request the safe stop.
+    #[arg(long)]
+    pub stop_socket: Option<PathBuf>,
+}
+
+/// Bring-up of a robot (or the simulator): bus check; Enable and read back the encoders with
+/// zero torque and zero gains, printed every 0.1 s against the joint limits and refused when
+/// outside them; MIT set-zero only with `--set-zero` and `confirm` returning true; then the
+/// soft start (gains ramped from zero at the current pose) into homing and settling, and the
+/// safe stop. Lines for the operator go to `out`.
+pub fn bringup(
+    o: &BringupOptions,
+    out: &mut dyn FnMut(&str),
+    confirm: &mut dyn FnMut(&str) -> bool,
+) -> Result<LoopStats, AppError> {
+    if !(o.watch.is_finite() && o.watch > 0.0 && o.watch <= 600.0) {
+        return Err(AppError::Usage(
+            "--watch must be in (0, 600] seconds".into(),
+        ));
+    }
+    let run = RunOptions {
+        config: o.config.clone(),
+        sim: o.sim,
+        fast: false,
+        trajectory: TrajectoryKind::Hold,
+        duration: 0.0,
+        log: None,
+        overwrite: false,
+        model: None,
+        effects: vec![],
+        no_realtime: o.no_realtime,
+        observers: vec![],
+        stop_socket: None,
+    };
+    let mut p = prepare(&run, None)?;
+    let state = p.driver.bus_state();
+    match state {
+        crate::can::BusState::Active | crate::can::BusState::Warning => {
+            out(&format!("bus: {state:?}"))
+        }
+        _ => {
+            return Err(AppError::Usage(format!(
+                "bus check: the CAN controller is {state:?} (wiring, termination, bitrate?)"
+            )));
+        }
+    }
+    p.driver.start()?;
+    out("motors answer; the pose read back is within the joint limits");
+    let lim = *p.driver.limits();
+    let deg = |x: f64| x.to_degrees();
+    let line = |t: f64, q: [f64; 2], dq: [f64; 2]| {
+        format!(
+            "t {t:5.2} s  hip {:+8.2} deg [{:+.1}, {:+.1}]  knee {:+8.2} deg [{:+.1}, {:+.1}]  rates {:+.2} {:+.2} rad/s",
+            deg(q[0]),
+            deg(lim.joints[0].lower),
+            deg(lim.joints[0].upper),
+            deg(q[1]),
+            deg(lim.joints[1].lower),
+            deg(lim.joints[1].upper),
+            dq[0],
+            dq[1]
+        )
+    };
+    p.driver
+        .read_back(o.watch, 0.1, &mut |t, q, dq| out(&line(t, q, dq)))?;
+    if o.set_zero {
+        if confirm("set the current pose as the zero of both motors? type `zero` and Enter") {
+            p.driver.set_zero()?;
+            out("zero set; reading back again");
+            p.driver
+                .read_back(0.5, 0.1, &mut |t, q, dq| out(&line(t, q, dq)))?;
+        } else {
+            out("not zeroed");
+        }
+    }
+    let stats = if o.no_move {
+        p.driver.disable();
+        out("read-back only (--no-move): motors off");
+        p.driver.stats().clone()
+    } else {
+        out("soft start into homing");
+        if let Some(prio) = p.realtime_priority {
+            let rt = make_realtime(prio);
+            if !rt.warning.is_empty() {
+                out(&rt.warning);
+            }
+        }
+        p.driver.run_guarded();
+        p.driver.stats().clone()
+    };
+    if let Some(s) = &mut p.sim {
+        s.stop();
+    }
+    Ok(stats)
 }

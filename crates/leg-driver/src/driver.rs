@@ -1,5 +1,6 @@
-//! The 1 kHz loop: read replies, update the state, watchdogs and limits, reference (homing, then
-//! the trajectory), PD, send, estimators, log. After [`Driver::start`] nothing on the loop thread
+//! The 1 kHz loop: read replies, update the state, watchdogs and limits, reference (soft start
+//! at the pose read back at start with the gains ramping up from zero, homing, then the
+//! trajectory), PD, the output guard, send, estimators, log. After [`Driver::start`] nothing on the loop thread
 //! allocates, locks or does I/O other than the CAN bus itself (tested with a counting
 //! allocator).
 
@@ -13,7 +14,8 @@ use thiserror::Error;
 use crate::can::{CanBus, CanError, CanFrame};
 use crate::config::{Config, ControlMode, StaleAction};
 use crate::control::{
-    Limits, check_state, clamp_reference, damping_command, host_pd, limit_torques, torque_command,
+    Limits, check_state, clamp_reference, damping_command, host_pd, limit_torques, motor_gains,
+    motor_pd_commands, torque_command,
 };
 use crate::estimators::EstimatorSet;
 use crate::latest::Latest;
@@ -21,6 +23,7 @@ use crate::mcaplog::LogProducer;
 use crate::protocol::{DecodeError, MotorCommand, MotorProtocol, Special};
 use crate::record::{Mode, TickRecord, fault};
 use crate::rt::{now_ns, sleep_until_ns};
+use crate::safety::{GuardContext, Seen, Steps, Verdict, Window, guard_commands};
 use crate::signals;
 use crate::stats::Histogram;
 use crate::transmission::Transmission;
@@ -44,6 +47,25 @@ pub enum DriverError {
     /// The trajectory's first pose is unreachable.
     #[error("trajectory: {0}")]
     Trajectory(#[from] leg_model::ModelError),
+    /// A joint angle read back at start is outside the joint limits (encoder zero or
+    /// transmission wrong); the motors were sent Disable.
+    #[error(
+        "{name} joint at {q:.4} rad ({:.1} deg) is outside its limits [{lower:.4}, {upper:.4}] rad (if the leg is not there: encoder zero or [transmission] wrong? see `leg-driver bringup --set-zero`)",
+        q.to_degrees()
+    )]
+    Implausible {
+        /// hip or knee.
+        name: &'static str,
+        /// The angle read back, rad.
+        q: f64,
+        /// Lower limit, rad.
+        lower: f64,
+        /// Upper limit, rad.
+        upper: f64,
+    },
+    /// A stop was requested (signal or flag) while starting; the motors were sent Disable.
+    #[error("stop requested while starting: the motors were sent Disable")]
+    StoppedDuringStart,
 }
 
 /// Why the loop ended.
@@ -55,6 +77,9 @@ pub enum ExitReason {
     Stopped,
     /// A latched fault (the bits that latched).
     Fault(u32),
+    /// The loop panicked; it was caught at the loop's boundary and the motors were stopped
+    /// safely (damping, then Disable).
+    Panic,
 }
 
 /// Inputs of a driver.
@@ -114,7 +139,7 @@ pub struct LoopStats {
     /// Log records dropped (queue full).
     pub dropped: u64,
     /// How many ticks had each fault bit.
-    pub fault_ticks: [u64; 18],
+    pub fault_ticks: [u64; fault::NAMES.len()],
     /// Mode at exit.
     pub final_mode: Option<Mode>,
     /// Why the loop ended.
@@ -140,6 +165,7 @@ impl LoopStats {
                 Some(ExitReason::Finished) => "finished".to_string(),
                 Some(ExitReason::Stopped) => "stop requested".to_string(),
                 Some(ExitReason::Fault(b)) => format!("fault ({})", fault::describe(b)),
+                Some(ExitReason::Panic) => "panic in the loop (caught; safe stop)".to_string(),
                 None => "running".to_string(),
             },
             self.final_mode.map(Mode::name).unwrap_or("-"),
@@ -206,6 +232,8 @@ pub struct Driver<B: CanBus> {
     control: ControlMode,
     kp: f64,
     kd: f64,
+    motor_gains: [(f64, f64); 2],
+    steps: [Steps; 2],
     damping_kd: f64,
     timeout_ticks: u64,
     grace_ticks: u64,
@@ -213,6 +241,7 @@ pub struct Driver<B: CanBus> {
     loadcell_stale_s: f64,
     on_stale: StaleAction,
     trajectory: Trajectory,
+    soft_ticks: u64,
     homing_ticks: u64,
     settle_ticks: u64,
     run_ticks: u64,
@@ -269,6 +298,8 @@ impl<B: CanBus> Driver<B> {
             control: c.file.motors.control,
             kp: c.pd.kp,
             kd: c.pd.kd,
+            motor_gains: motor_gains(c.pd.kp, c.pd.kd, &tr),
+            steps: [Steps::of(&c.hip_ranges), Steps::of(&c.knee_ranges)],
             damping_kd: w.damping_kd,
             timeout_ticks: ticks(w.motor_timeout.get()).max(1),
             grace_ticks: ticks(w.grace.get()),
@@ -276,6 +307,7 @@ impl<B: CanBus> Driver<B> {
             loadcell_stale_s: w.loadcell_stale.get(),
             on_stale: w.on_stale_loadcell,
             trajectory: p.trajectory,
+            soft_ticks: ticks(c.file.homing.soft_start.get()),
             homing_ticks: ticks(c.file.homing.time.get()).max(1),
             settle_ticks: ticks(c.file.homing.settle.get()),
             run_ticks: ticks(p.duration),
@@ -320,10 +352,27 @@ impl<B: CanBus> Driver<B> {
     }
 
     /// Enable both motors and wait for their first replies (the start pose). Call once before
-    /// [`Driver::run`]; may allocate.
+    /// [`Driver::run`]; may allocate. When anything fails after the first Enable went out, or
+    /// a stop is requested meanwhile, both motors are sent Disable before the error returns.
     pub fn start(&mut self) -> Result<(), DriverError> {
         let (h, _) = self.trajectory.sample(0.0);
         self.q_first = clamp_reference(kinematics::inverse(&self.robot, h)?, &self.limits);
+        let r = self.enable_and_wait();
+        if r.is_err() {
+            self.disable_now();
+        }
+        r
+    }
+
+    /// Send Disable to both motors a few times (best effort: errors are ignored).
+    fn disable_now(&mut self) {
+        for _ in 0..OFF_REPEATS {
+            let _ = self.send_special(Special::Disable);
+        }
+        self.mode = Mode::Off;
+    }
+
+    fn enable_and_wait(&mut self) -> Result<(), DriverError> {
         for i in 0..2 {
             let f = self.protocols[i].encode_special(self.motors[i].id, Special::Enable);
             self.bus.send(&f)?;
@@ -331,6 +380,9 @@ impl<B: CanBus> Driver<B> {
         let t_start = now_ns();
         let timeout_ms = 500;
         while !(self.motors[0].has_reply && self.motors[1].has_reply) {
+            if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
+                return Err(DriverError::StoppedDuringStart);
+            }
             if now_ns() - t_start > timeout_ms * 1_000_000 {
                 let i = if self.motors[0].has_reply { 1 } else { 0 };
                 return Err(DriverError::NoAnswer {
@@ -347,6 +399,32 @@ impl<B: CanBus> Driver<B> {
                 Err(e) => return Err(DriverError::Bus(e)),
             }
         }
+        self.check_pose()?;
+        self.rebase();
+        Ok(())
+    }
+
+    /// The read-back check: the joint angles the motors report must lie within the joint
+    /// limits (an encoder zero that is off, or a wrong transmission, shows here).
+    fn check_pose(&self) -> Result<(), DriverError> {
+        let q = self.joint_q();
+        for (i, name) in ["hip", "knee"].into_iter().enumerate() {
+            let b = &self.limits.joints[i];
+            if !(q[i] >= b.lower && q[i] <= b.upper) {
+                return Err(DriverError::Implausible {
+                    name,
+                    q: q[i],
+                    lower: b.lower,
+                    upper: b.upper,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Take the current pose as the start (soft start and homing begin here) and the current
+    /// time as the loop's time zero.
+    fn rebase(&mut self) {
         let q = self.joint_q();
         self.q_start = q;
         self.last_qd = q;
@@ -357,8 +435,99 @@ impl<B: CanBus> Driver<B> {
         for m in &mut self.motors {
             m.last_reply_ns = self.t0_ns;
             m.replies_tick = 0;
+            m.silent_ticks = 0;
+            m.pending = false;
+        }
+    }
+
+    /// Bring-up read-back: after [`Driver::start`], command zero torque with zero gains for
+    /// `seconds` s (paced by the clock, or by the replies in fast runs), calling `on_sample`
+    /// with the time (s), joint angles (rad) and rates (rad/s) every `every` s. Refuses (and
+    /// sends Disable) when a motor falls silent or an angle leaves the joint limits. May
+    /// allocate (it is not the loop).
+    pub fn read_back(
+        &mut self,
+        seconds: f64,
+        every: f64,
+        on_sample: &mut dyn FnMut(f64, [f64; 2], [f64; 2]),
+    ) -> Result<(), DriverError> {
+        let r = self.read_back_inner(seconds, every, on_sample);
+        if r.is_err() {
+            self.disable_now();
+        }
+        r
+    }
+
+    fn read_back_inner(
+        &mut self,
+        seconds: f64,
+        every: f64,
+        on_sample: &mut dyn FnMut(f64, [f64; 2], [f64; 2]),
+    ) -> Result<(), DriverError> {
+        let n = (seconds / self.period).round().max(1.0) as u64;
+        let every = ((every / self.period).round() as u64).max(1);
+        let t0 = now_ns();
+        let zero = torque_command(0.0);
+        for k in 0..n {
+            if !self.fast {
+                sleep_until_ns(t0 + k * self.period_ns);
+            }
+            if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
+                return Err(DriverError::StoppedDuringStart);
+            }
+            for m in &mut self.motors {
+                m.replies_tick = 0;
+            }
+            let _ = self.receive(now_ns());
+            for i in 0..2 {
+                let m = &mut self.motors[i];
+                if m.pending && m.replies_tick == 0 {
+                    m.silent_ticks += 1;
+                }
+                if m.silent_ticks > self.timeout_ticks {
+                    return Err(DriverError::NoAnswer {
+                        name: ["hip", "knee"][i],
+                        id: m.id,
+                        timeout_ms: (self.timeout_ticks as f64 * self.period * 1e3) as u64,
+                    });
+                }
+            }
+            self.check_pose()?;
+            if k % every == 0 {
+                on_sample(k as f64 * self.period, self.joint_q(), self.joint_dq());
+            }
+            let _ = self.send_all(&[zero, zero]);
+        }
+        // The last command's replies.
+        let _ = self.receive(now_ns());
+        self.rebase();
+        Ok(())
+    }
+
+    /// MIT set-zero: the motors take their current position as zero (persistently on most
+    /// firmware). Only for bring-up, after the operator confirmed; then read back again.
+    pub fn set_zero(&mut self) -> Result<(), DriverError> {
+        for i in 0..2 {
+            let f = self.protocols[i].encode_special(self.motors[i].id, Special::SetZero);
+            self.bus.send(&f)?;
         }
         Ok(())
+    }
+
+    /// Send Disable to both motors (bring-up without a move; best effort).
+    pub fn disable(&mut self) {
+        self.disable_now();
+        self.stats.final_mode = Some(Mode::Off);
+    }
+
+    /// The joint limits the driver enforces.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The state of the CAN controller (bring-up's bus check).
+    pub fn bus_state(&self) -> crate::can::BusState {
+        self.bus.state()
     }
 
     fn joint_q(&self) -> [f64; 2] {
@@ -462,14 +631,44 @@ impl<B: CanBus> Driver<B> {
         bits
     }
 
+    /// What the host knows of each motor now, and the windows of states the motors may see.
+    fn seen(&self) -> ([Seen; 2], [Window; 2]) {
+        let seen = [0, 1].map(|i| Seen {
+            pos: self.motors[i].pos,
+            vel: self.motors[i].vel,
+        });
+        let w = [0, 1].map(|i| Window::around(&seen[i], &self.steps[i], self.period));
+        (seen, w)
+    }
+
+    /// Encode, pass through the output guard, send. A frame the guard had to limit sets (and
+    /// latches) [`fault::OUTPUT_LIMIT`].
     fn send_all(&mut self, cmds: &[MotorCommand; 2]) -> u32 {
         let mut bits = 0;
         self.expect_replies = 0;
-        for (i, c) in cmds.iter().enumerate() {
-            let f = self.protocols[i].encode_command(self.motors[i].id, c);
+        let mut frames =
+            [0, 1].map(|i| self.protocols[i].encode_command(self.motors[i].id, &cmds[i]));
+        let (seen, windows) = self.seen();
+        let ctx = GuardContext {
+            transmission: &self.transmission,
+            limit: [self.limits.joints[0].torque, self.limits.joints[1].torque],
+            seen,
+            windows,
+        };
+        let verdict = guard_commands(
+            [&*self.protocols[0], &*self.protocols[1]],
+            [self.motors[0].id, self.motors[1].id],
+            &mut frames,
+            &ctx,
+        );
+        if verdict != Verdict::Within {
+            bits |= fault::OUTPUT_LIMIT;
+            self.latched |= fault::OUTPUT_LIMIT;
+        }
+        for (i, f) in frames.iter().enumerate() {
             // Outstanding from now on, sent or not: a motor we cannot reach times out too.
             self.motors[i].pending = true;
-            match self.bus.send(&f) {
+            match self.bus.send(f) {
                 // A motor already past its watchdog is not waited for: its fault has latched.
                 Ok(()) if self.motors[i].silent_ticks > self.timeout_ticks => {}
                 Ok(()) => self.expect_replies += 1,
@@ -504,8 +703,12 @@ impl<B: CanBus> Driver<B> {
 
     /// Reference at this tick: `(q_d, dq_d, h_d, t_traj)`.
     fn reference(&mut self) -> ([f64; 2], [f64; 2], f64, f64) {
-        let k = self.tick;
-        let t_traj = (k as f64 - (self.homing_ticks + self.settle_ticks) as f64) * self.period;
+        let t_traj = (self.tick as f64 - self.lead_ticks() as f64) * self.period;
+        // Soft start: hold the pose read back at start while the gains ramp up.
+        if self.tick < self.soft_ticks {
+            return (self.q_start, [0.0; 2], f64::NAN, t_traj);
+        }
+        let k = self.tick - self.soft_ticks;
         if k < self.homing_ticks {
             let s = k as f64 / self.homing_ticks as f64;
             let blend = 3.0 * s * s - 2.0 * s * s * s;
@@ -537,6 +740,20 @@ impl<B: CanBus> Driver<B> {
         (q, dq, h, t_traj)
     }
 
+    /// Ticks before the trajectory starts: soft start, homing, settling.
+    fn lead_ticks(&self) -> u64 {
+        self.soft_ticks + self.homing_ticks + self.settle_ticks
+    }
+
+    /// The fraction of the PD gains in use: ramping from 0 to 1 over the soft start.
+    fn gain_ramp(&self) -> f64 {
+        if self.tick < self.soft_ticks {
+            self.tick as f64 / self.soft_ticks as f64
+        } else {
+            1.0
+        }
+    }
+
     /// Run up to `max_ticks` ticks; returns the exit reason once the loop has ended (motors
     /// off), `None` if it is still running. Does not allocate.
     pub fn run_ticks(&mut self, max_ticks: u64) -> Option<ExitReason> {
@@ -561,6 +778,49 @@ impl<B: CanBus> Driver<B> {
         }
     }
 
+    /// As [`Driver::run`], with a panic in the loop caught at its boundary and turned into the
+    /// safe stop (damping for the grace time where the motors damp on their own, then Disable):
+    /// the exit is then [`ExitReason::Panic`]. No allocation unless a panic happens.
+    pub fn run_guarded(&mut self) -> ExitReason {
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.run()));
+        match r {
+            Ok(e) => e,
+            Err(_) => {
+                self.emergency_stop();
+                ExitReason::Panic
+            }
+        }
+    }
+
+    /// The stop after a panic: nothing of the tick is trusted, only the encoders, the guard and
+    /// the bus. Motors that damp on their own (motor-side gains) get the damping command for
+    /// the grace time; torque-only motors would need fresh state for host damping, so they are
+    /// switched off at once. Then Disable, and the loop is over.
+    fn emergency_stop(&mut self) {
+        self.exit = Some(ExitReason::Panic);
+        self.mode = Mode::Damping;
+        if self.protocols.iter().all(|p| p.motor_side_gains()) {
+            let d = damping_command(self.damping_kd, &self.limits);
+            for _ in 0..self.grace_ticks {
+                let sent = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    self.send_all(&[d, d]);
+                }));
+                if sent.is_err() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_nanos(self.period_ns));
+                // Replies are not decoded (the decoder may be what panicked): drop them.
+                while let Ok(Some(_)) = self.bus.recv_timeout(Duration::ZERO) {}
+            }
+        }
+        self.disable_now();
+        self.stats.exit = Some(ExitReason::Panic);
+        self.stats.final_mode = Some(Mode::Off);
+        if let Some(log) = &self.log {
+            self.stats.dropped = log.dropped;
+        }
+    }
+
     /// Ask for a safe stop (damping, then motors off), as a signal does.
     pub fn request_stop(&self) {
         self.stop.store(true, Ordering::Relaxed);
@@ -577,6 +837,7 @@ impl<B: CanBus> Driver<B> {
     }
 
     /// One tick; true when the loop has ended.
+    #[allow(clippy::needless_range_loop)] // hip/knee arrays indexed in parallel
     fn tick_once(&mut self) -> bool {
         let deadline = self.t0_ns + self.tick * self.period_ns;
         let mut period_error: i64 = 0;
@@ -661,12 +922,10 @@ impl<B: CanBus> Driver<B> {
 
         // Mode transitions by time.
         let (q_d, dq_d, h_d, t_traj) = self.reference();
-        if self.mode == Mode::Homing && self.tick >= self.homing_ticks + self.settle_ticks {
+        if self.mode == Mode::Homing && self.tick >= self.lead_ticks() {
             self.mode = Mode::Running;
         }
-        if self.mode == Mode::Running
-            && self.tick >= self.homing_ticks + self.settle_ticks + self.run_ticks
-        {
+        if self.mode == Mode::Running && self.tick >= self.lead_ticks() + self.run_ticks {
             self.enter_damping(ExitReason::Finished);
         }
         if self.mode == Mode::Damping && self.tick >= self.damping_since + self.grace_ticks {
@@ -680,30 +939,44 @@ impl<B: CanBus> Driver<B> {
         match self.mode {
             Mode::Homing | Mode::Running => {
                 let state_ok = faults & fault::NAN_INPUT == 0;
-                let tau = if state_ok {
-                    host_pd(q, dq, q_d, dq_d, self.kp, self.kd)
-                } else {
-                    [0.0; 2]
-                };
-                let (tj, tm, clipped) = limit_torques(tau, &self.limits, &self.transmission);
-                if clipped && state_ok {
-                    faults |= fault::TORQUE_CLIPPED;
-                }
-                tau_joint = tj;
                 let cmds = match self.control {
-                    ControlMode::HostPd => [torque_command(tm[0]), torque_command(tm[1])],
+                    ControlMode::HostPd => {
+                        let g = self.gain_ramp();
+                        let tau = if state_ok {
+                            host_pd(q, dq, q_d, dq_d, g * self.kp, g * self.kd)
+                        } else {
+                            [0.0; 2]
+                        };
+                        let (tj, tm, clipped) =
+                            limit_torques(tau, &self.limits, &self.transmission);
+                        if clipped && state_ok {
+                            faults |= fault::TORQUE_CLIPPED;
+                        }
+                        tau_joint = tj;
+                        [torque_command(tm[0]), torque_command(tm[1])]
+                    }
                     ControlMode::MotorPd if state_ok => {
-                        let mp = self.transmission.motor_angles(q_d);
-                        let mv = self.transmission.motor_rates(dq_d);
-                        [0, 1].map(|i| MotorCommand {
-                            p_des: mp[i],
-                            v_des: mv[i],
-                            kp: self.kp,
-                            kd: self.kd,
-                            t_ff: 0.0,
-                        })
+                        let (seen, windows) = self.seen();
+                        let g = self.gain_ramp();
+                        let gains = self.motor_gains.map(|(kp, kd)| (g * kp, g * kd));
+                        let (cmds, tj, clipped) = motor_pd_commands(
+                            seen,
+                            q_d,
+                            dq_d,
+                            gains,
+                            windows,
+                            [self.protocols[0].ranges(), self.protocols[1].ranges()],
+                            &self.limits,
+                            &self.transmission,
+                        );
+                        if clipped {
+                            faults |= fault::TORQUE_CLIPPED;
+                        }
+                        tau_joint = tj;
+                        cmds
                     }
                     ControlMode::MotorPd => {
+                        tau_joint = [0.0; 2];
                         let d = damping_command(self.damping_kd, &self.limits);
                         [d, d]
                     }
@@ -714,19 +987,23 @@ impl<B: CanBus> Driver<B> {
                 let d = damping_command(self.damping_kd, &self.limits);
                 let mut tm = [-d.kd * self.motors[0].vel, -d.kd * self.motors[1].vel];
                 let mut cmds = [d, d];
-                for i in 0..2 {
-                    if !self.protocols[i].motor_side_gains() {
-                        // A torque-only protocol (RMD-X): the same damping law on the host,
-                        // from the last reply; a motor silent past the watchdog gets no torque.
-                        let lim = self.limits.motor_torque[i];
-                        tm[i] = if self.motors[i].silent_ticks > self.timeout_ticks
-                            || !tm[i].is_finite()
-                        {
-                            0.0
-                        } else {
-                            tm[i].clamp(-lim, lim)
-                        };
-                        cmds[i] = torque_command(tm[i]);
+                let host_side = [0, 1].map(|i| !self.protocols[i].motor_side_gains());
+                if host_side[0] || host_side[1] {
+                    // A torque-only protocol (RMD-X): the same damping law on the host, from
+                    // the last reply, within the joint limits; a motor silent past the
+                    // watchdog gets no torque.
+                    for i in 0..2 {
+                        if self.motors[i].silent_ticks > self.timeout_ticks || !tm[i].is_finite() {
+                            tm[i] = 0.0;
+                        }
+                    }
+                    let want = self.transmission.joint_torques(tm);
+                    let (_, limited, _) = limit_torques(want, &self.limits, &self.transmission);
+                    for i in 0..2 {
+                        if host_side[i] {
+                            tm[i] = limited[i];
+                            cmds[i] = torque_command(tm[i]);
+                        }
                     }
                 }
                 tau_joint = self.transmission.joint_torques(tm);
@@ -740,6 +1017,10 @@ impl<B: CanBus> Driver<B> {
             }
         }
         self.last_tau = tau_joint;
+        if faults & fault::OUTPUT_LIMIT != 0 {
+            let bits = self.latched;
+            self.enter_damping(ExitReason::Fault(bits));
+        }
 
         // Estimators (after sending: they do not delay the command).
         let js = JointState {

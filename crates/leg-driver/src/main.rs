@@ -1,5 +1,6 @@
 //! `leg-driver`: the robot-side binary (see the crate description).
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -7,6 +8,7 @@ use clap::{Parser, Subcommand};
 use leg_driver::app::{RunOptions, execute, prepare};
 use leg_driver::driver::ExitReason;
 use leg_driver::export::export_csv;
+use leg_driver::record::Mode;
 
 #[derive(Parser)]
 #[command(
@@ -23,6 +25,9 @@ struct Cli {
 enum Cmd {
     /// Home, then follow a hip-height trajectory at 1 kHz; print loop statistics at exit.
     Run(RunOptions),
+    /// Bring a robot up: bus check, encoders read back with zero torque against the joint
+    /// limits, optional set-zero, then a soft start into homing and a safe stop.
+    Bringup(leg_driver::app::BringupOptions),
     /// Export a driver log to the project's measured-log CSV format.
     Export {
         /// The MCAP log.
@@ -69,10 +74,26 @@ fn run() -> anyhow::Result<()> {
         Cmd::Run(opts) => {
             leg_driver::signals::install();
             let prepared = prepare(&opts, Some(&leg_observers::boxed))?;
-            let outcome = execute(prepared, &mut |n| eprintln!("leg-driver: {n}"))?;
-            println!("{}", outcome.stats.report());
+            // Restores the terminal and removes the socket when the run ends.
+            let stop_inputs =
+                leg_driver::stopinput::StopInputs::start(opts.stop_socket.as_deref(), true)?;
+            if stop_inputs.key_active() {
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "leg-driver: any key stops the run safely"
+                );
+            }
+            // After a SIGHUP the terminal may be gone: output that cannot be written is dropped
+            // rather than turned into a panic after the motors have stopped.
+            let outcome = execute(prepared, &mut |n| {
+                let _ = writeln!(std::io::stderr(), "leg-driver: {n}");
+            })?;
+            drop(stop_inputs);
+            let mut out = std::io::stdout().lock();
+            let _ = writeln!(out, "{}", outcome.stats.report());
             if let Some(rt) = &outcome.realtime {
-                println!(
+                let _ = writeln!(
+                    out,
                     "real time: SCHED_FIFO {}, memory locked {}",
                     if rt.fifo { "yes" } else { "no" },
                     if rt.mlocked { "yes" } else { "no" }
@@ -84,15 +105,53 @@ fn run() -> anyhow::Result<()> {
                     .as_ref()
                     .map(|p| p.display().to_string())
                     .unwrap_or_default();
-                println!("log: {n} tick records written to {path}");
+                let _ = writeln!(out, "log: {n} tick records written to {path}");
             }
-            if let ExitReason::Fault(bits) = outcome.exit {
-                anyhow::bail!(
+            if let Some(sig) = leg_driver::signals::last_signal() {
+                let _ = writeln!(out, "stopped by {sig}");
+            }
+            let mode = outcome.stats.final_mode.map(Mode::name).unwrap_or("-");
+            let _ = writeln!(out, "final mode: {mode}");
+            let _ = out.flush();
+            match outcome.exit {
+                ExitReason::Fault(bits) => anyhow::bail!(
                     "stopped on a fault: {}",
                     leg_driver::record::fault::describe(bits)
-                );
+                ),
+                ExitReason::Panic => {
+                    anyhow::bail!("the loop panicked; the motors were stopped safely")
+                }
+                _ => Ok(()),
             }
-            Ok(())
+        }
+        Cmd::Bringup(o) => {
+            leg_driver::signals::install();
+            // The terminal key stops only when stdin is not needed for the confirmation.
+            let _stop =
+                leg_driver::stopinput::StopInputs::start(o.stop_socket.as_deref(), !o.set_zero)?;
+            let stats = leg_driver::app::bringup(
+                &o,
+                &mut |l| {
+                    let _ = writeln!(std::io::stdout(), "{l}");
+                },
+                &mut |q| {
+                    let _ = write!(std::io::stderr(), "leg-driver: {q}: ");
+                    let mut line = String::new();
+                    std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "zero"
+                },
+            )?;
+            let mode = stats.final_mode.map(Mode::name).unwrap_or("-");
+            let _ = writeln!(std::io::stdout(), "final mode: {mode}");
+            match stats.exit {
+                Some(ExitReason::Fault(bits)) => anyhow::bail!(
+                    "stopped on a fault: {}",
+                    leg_driver::record::fault::describe(bits)
+                ),
+                Some(ExitReason::Panic) => {
+                    anyhow::bail!("the loop panicked; the motors were stopped safely")
+                }
+                _ => Ok(()),
+            }
         }
         Cmd::Export {
             log,
