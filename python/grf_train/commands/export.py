@@ -1,12 +1,21 @@
 """``grf-train export``: write a model as ``grf-mlp/1`` safetensors for the Rust runtime.
 
-Sources: the authors' TorchScript stage-1 model (``--torchscript``), a training checkpoint
-(``--checkpoint``, format ``grf-ckpt/1`` from :mod:`grf_train.weights`), or an existing weights
-file to re-pack (``--weights``, e.g. to combine a stage-1 file with a bridge file). The output is
-written atomically and only replaced with ``--force``. With ``--check`` the written file is loaded
-back through ``grf_rs.Estimator`` and compared against torch on random inputs (standard normal
-features, so outputs can be far outside the training range: the relative difference
-``|rust - torch| / max(1, |torch|)`` is the meaningful figure there).
+Sources, each read for its layers *and* activations (:mod:`grf_train.torch_import`):
+
+* ``--torchscript M.pt``: a TorchScript archive, from its ``forward`` graph (an archive of
+  parameters only needs ``--activation``, unless it is the authors' documented model);
+* ``--exported M.pt2``: a ``torch.export`` program (``torch.export.save``), from its graph;
+* ``--state-dict SD.pt|SD.safetensors --activation A [--sizes 14,32,1]``: Linear layers in key
+  order with the given activation (a state dict holds no graph);
+* ``--checkpoint C.pt``: a training checkpoint (``grf-ckpt/1``);
+* ``--weights W.safetensors``: an existing ``grf-mlp/1`` file to re-pack (e.g. with ``--bridge``).
+
+A layer the engine cannot run (LayerNorm, GELU, a residual add, ...) is refused by name. The file
+is loaded back through the runtime before it is kept (so a wrong input width, lag or feature
+JSON is refused and nothing is written), and with ``--check`` compared with the original model
+on a few thousand random rows: above ``--tolerance`` of ``|engine - original| / max(1,
+|original|)`` the command fails and nothing is written. An existing ``--out`` is replaced only
+with ``--force``, and only by a file that passed.
 """
 
 from __future__ import annotations
@@ -16,7 +25,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from grf_train import weights
+from grf_train import exporting, weights
 
 NAME = "export"
 HELP = "write a model as safetensors for the Rust runtime"
@@ -25,13 +34,24 @@ HELP = "write a model as safetensors for the Rust runtime"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--torchscript", type=Path, help="TorchScript stage-1 MLP (e.g. ../shared/peer/author-stage1-model1.pt)")
+    src.add_argument("--exported", type=Path, help="torch.export program (.pt2, torch.export.save)")
+    src.add_argument("--state-dict", type=Path, help="state dict (torch.save .pt or plain .safetensors); needs --activation")
     src.add_argument("--checkpoint", type=Path, help="training checkpoint (grf-ckpt/1, torch.save dict)")
     src.add_argument("--weights", type=Path, help="existing grf-mlp/1 file (stage 1 and/or bridge)")
     parser.add_argument("--bridge", type=Path, help="take the bridge from this grf-mlp/1 file or checkpoint")
     parser.add_argument("--out", type=Path, required=True, help="output .safetensors path")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
-    parser.add_argument("--activation", default="swish", help="activation of a TorchScript model (default swish)")
-    parser.add_argument("--check", action="store_true", help="load the result with grf_rs and compare with torch")
+    parser.add_argument("--force", action="store_true", help="replace an existing output file (after the new one passes)")
+    parser.add_argument("--activation", choices=weights.ACTIVATIONS,
+                        help="activation of a state dict or of a parameters-only TorchScript archive "
+                        "(with a graph it must agree with the graph)")
+    parser.add_argument("--sizes", help="layer sizes of a state dict, e.g. 14,32,32,1 (checked against its tensors)")
+    parser.add_argument("--features", help="stage-1 feature specification, JSON text or a JSON file "
+                        f"(default {json.dumps(weights.STAGE1_FEATURES)})")
+    parser.add_argument("--check", action="store_true",
+                        help="compare the written file, run through grf-infer, with the original model")
+    parser.add_argument("--tolerance", type=float, default=exporting.TOLERANCE,
+                        help="--check fails above this |engine - original| / max(1, |original|) "
+                        f"(default {exporting.TOLERANCE:g})")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -41,76 +61,69 @@ def _load_any(path: Path) -> dict[str, Any]:
     return weights.load_checkpoint(path)
 
 
-def _check(out: Path, model: dict[str, Any]) -> dict[str, float]:
-    """Max |rust - torch| on random inputs for each stage present."""
-    import grf_rs
-    import numpy as np
-    import torch
-
-    est = grf_rs.Estimator(str(out))
-    rng = np.random.default_rng(0)
-    result: dict[str, float] = {}
-    if model.get("stage1") is not None:
-        net = model["stage1"]
-        x = rng.normal(size=(2000, net.sizes[0]))
-        with torch.inference_mode():
-            ref = net(torch.tensor(x, dtype=torch.float32)).numpy()[:, 0].astype(np.float64)
-        diff = np.abs(est.stage1_rows(x) - ref)
-        result["stage1_max_abs_diff"] = float(np.max(diff))
-        result["stage1_max_rel_diff"] = float(np.max(diff / np.maximum(1.0, np.abs(ref))))
-    if model.get("bridge") is not None:
-        net = model["bridge"]
-        y = 40.0 + 5.0 * np.sin(np.arange(3000) * 0.01)
-        feats = weights.bridge_features(y.astype(np.float32).astype(np.float64), model.get("bridge_features"))
-        with torch.inference_mode():
-            ref = net(torch.tensor(feats, dtype=torch.float32)).numpy()[:, 0].astype(np.float64)
-        diff = np.abs(est.bridge_series(y) - ref)
-        result["bridge_max_abs_diff"] = float(np.max(diff))
-        result["bridge_max_rel_diff"] = float(np.max(diff / np.maximum(1.0, np.abs(ref))))
-    return result
+def _sizes(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        sizes = [int(s) for s in text.replace(" ", "").split(",") if s]
+    except ValueError:
+        raise ValueError(f"--sizes {text!r}: expected integers separated by commas, e.g. 14,32,32,1") from None
+    if len(sizes) < 2 or any(s < 1 for s in sizes):
+        raise ValueError(f"--sizes {text!r}: need at least two positive sizes")
+    return sizes
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.out.exists() and not args.force:
-        raise FileExistsError(f"{args.out} exists (use --force to overwrite)")
+def _model(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], str]:
+    """(model dict, references per stage, what the references are)."""
+    from grf_train import torch_import
+
+    if args.activation is not None and (args.checkpoint or args.weights or args.exported):
+        raise ValueError("--activation applies to --state-dict and --torchscript only (the other "
+                         "sources name their activation)")
+    if args.sizes is not None and not args.state_dict:
+        raise ValueError("--sizes applies to --state-dict only")
+    imported = None
     if args.torchscript is not None:
-        net = weights.convert_torchscript(args.torchscript, activation=args.activation)
-        model: dict[str, Any] = {
-            "stage1": net,
-            "stage1_features": None,
-            "bridge": None,
-            "bridge_features": None,
-            "info": {"source": str(args.torchscript), "converted_from": "torchscript"},
-        }
-    elif args.checkpoint is not None:
-        model = weights.load_checkpoint(args.checkpoint)
+        imported = torch_import.from_torchscript(args.torchscript, args.activation)
+    elif args.exported is not None:
+        imported = torch_import.load_exported(args.exported)
+    elif args.state_dict is not None:
+        if args.activation is None:
+            raise ValueError(f"{args.state_dict}: a state dict holds no activation: give --activation")
+        imported = torch_import.load_state_dict_file(args.state_dict, args.activation, _sizes(args.sizes))
+    if imported is not None:
+        model: dict[str, Any] = {"stage1": imported.net, "stage1_features": None, "bridge": None,
+                                 "bridge_features": None, "info": imported.info}
+        refs: dict[str, Any] = {"stage1": imported.reference}
+        kind = imported.reference_kind
     else:
-        model = weights.load_model(args.weights)
+        model = weights.load_checkpoint(args.checkpoint) if args.checkpoint else weights.load_model(args.weights)
+        refs = {k: model[k] for k in ("stage1", "bridge") if model.get(k) is not None}
+        kind = "the networks as stored in the source file"
+    if args.features is not None:
+        if model.get("stage1") is None:
+            raise ValueError("--features: the source holds no stage 1")
+        model["stage1_features"] = exporting.parse_features(args.features)
     if args.bridge is not None:
         other = _load_any(args.bridge)
         if other.get("bridge") is None:
             raise ValueError(f"{args.bridge}: holds no bridge")
         model["bridge"], model["bridge_features"] = other["bridge"], other["bridge_features"]
+        refs["bridge"] = other["bridge"]
         info = dict(model.get("info") or {})
         info["bridge_source"] = str(args.bridge)
         model["info"] = info
-    path = weights.save_model(
-        args.out,
-        stage1=model.get("stage1"),
-        bridge=model.get("bridge"),
-        stage1_features=model.get("stage1_features"),
-        bridge_features=model.get("bridge_features"),
-        info=model.get("info"),
-        force=args.force,
-    )
-    summary: dict[str, Any] = {
-        "out": str(path),
-        "stage1_sizes": model["stage1"].sizes if model.get("stage1") is not None else None,
-        "bridge_sizes": model["bridge"].sizes if model.get("bridge") is not None else None,
-        "bytes": path.stat().st_size,
-    }
+    return model, refs, kind
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.out.exists() and not args.force:
+        raise FileExistsError(f"{args.out} exists (use --force to overwrite)")
+    model, refs, kind = _model(args)
+    summary = exporting.write_checked(args.out, model, refs, force=args.force,
+                                      tolerance=args.tolerance if args.check else None)
     if args.check:
-        summary.update(_check(path, model))
+        summary["reference"] = kind
     if args.json:
         print(json.dumps(summary))
     else:
