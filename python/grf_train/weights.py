@@ -34,7 +34,6 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -369,29 +368,16 @@ def convert_torchscript(
     pt_path: str | os.PathLike[str],
     out: str | os.PathLike[str] | None = None,
     *,
-    activation: str = "swish",
+    activation: str | None = None,
     force: bool = False,
 ) -> Mlp:
-    """Load a TorchScript stage-1 MLP (e.g. the authors' ``author-stage1-model1.pt``, parameters
-    ``fc1..fc9``) as an :class:`Mlp`; also write it as ``grf-mlp/1`` to ``out`` when given."""
-    if not Path(pt_path).is_file():
-        raise FileNotFoundError(f"{pt_path}: no such TorchScript file")
-    with warnings.catch_warnings():
-        # The authors' model is TorchScript, so the deprecated loader is the one that reads it.
-        warnings.simplefilter("ignore", FutureWarning)
-        try:
-            scripted = torch.jit.load(str(pt_path), map_location="cpu")
-        except RuntimeError as exc:
-            raise ValueError(f"{pt_path}: not a TorchScript archive ({first_line(exc)})") from exc
-    pairs = _linear_chain(scripted.state_dict())
-    _check_chain("stage1", pairs)
-    sizes = [int(pairs[0][0].shape[1])] + [int(w.shape[0]) for w, _ in pairs]
-    net = Mlp(sizes, activation)
-    with torch.no_grad():
-        for layer, (w, b) in zip(net.layers, pairs, strict=True):
-            layer.weight.copy_(w)
-            layer.bias.copy_(b)
-    net.eval()
+    """Load a TorchScript stage-1 MLP as an :class:`Mlp`, its layers and activation read from
+    its forward graph (:func:`grf_train.torch_import.from_torchscript`; an archive of parameters
+    only, such as the authors' ``author-stage1-model1.pt`` with ``fc1..fc9``, takes
+    ``activation`` or its documented one); also write it as ``grf-mlp/1`` to ``out`` when given."""
+    from grf_train.torch_import import from_torchscript
+
+    net = from_torchscript(pt_path, activation).net
     if out is not None:
         save_model(
             out,
