@@ -107,18 +107,18 @@ def test_out_of_vocabulary_effect_is_not_misattributed_with_confidence(tmp: Path
 
 def test_indistinguishable_alternative_is_listed_not_hidden(tmp: Path) -> None:
     # With equal links and the foot under the hip, hip and knee Coulomb friction map into the
-    # vertical GRF in a fixed ratio in stance: the report names both readings, and the robot
-    # file gets only the identified one.
+    # vertical GRF in a fixed ratio in stance: the report names both readings and the
+    # confounded set (neither is identified), and the robot file gets only the selected one.
     r = analyse(tmp, {"hip_coulomb": REALISTIC["hip_coulomb"]})
     roles = {e["name"]: e["role"] for e in r["effects"]}
     assert set(roles) == {"hip_coulomb", "knee_coulomb"}, r["decision"]
-    assert sorted(roles.values()) == ["alternative", "identified"]
+    assert sorted(roles.values()) == ["alternative", "confounded"]
     hip = named(r, "hip_coulomb")
     assert abs(hip["value"] - 0.3) <= 0.06
     knee = next(e for e in r["effects"] if e["name"] == "knee_coulomb")["params"]["knee_coulomb"]
     assert knee == pytest.approx(0.15, rel=0.2)  # the stance ratio: half the hip's
     assert "indistinguishable" in r["decision"]
-    ident = next(e["name"] for e in r["effects"] if e["role"] == "identified")
+    ident = next(e["name"] for e in r["effects"] if e["role"] == "confounded")
     alt = ({"hip_coulomb", "knee_coulomb"} - {ident}).pop()
     assert r["updated_effects"][ident] > 0 and r["updated_effects"].get(alt, 0.0) == 0.0
     assert all(e["confidence"] == "low" for e in r["effects"])

@@ -392,6 +392,49 @@ fn momentum_view<'py>(
     Ok(PyArray1::from_vec(py, fz))
 }
 
+/// Joint torques (N m) the model needs off the ground: `{"tau1", "tau2"}` arrays from joint
+/// angles (rad), rates (rad/s) and accelerations (rad/s^2), one value per sample; the joint rows
+/// of the equations of motion without contact force. `base_held`: the carriage is held on a stop
+/// (lifted leg, base acceleration 0), else the base flies freely on the guide (flight).
+#[pyfunction]
+#[pyo3(signature = (robot, q1, q2, dq1, dq2, ddq1, ddq2, base_held = true))]
+#[allow(clippy::too_many_arguments)]
+fn torque_view<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    q1: In<'py>,
+    q2: In<'py>,
+    dq1: In<'py>,
+    dq2: In<'py>,
+    ddq1: In<'py>,
+    ddq2: In<'py>,
+    base_held: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let c = columns(
+        ["q1", "q2", "dq1", "dq2", "ddq1", "ddq2"],
+        [&q1, &q2, &dq1, &dq2, &ddq1, &ddq2],
+    )?;
+    let r = robot.inner.clone();
+    let (t1, t2): (Vec<f64>, Vec<f64>) = py.detach(move || {
+        (0..c[0].len())
+            .map(|i| {
+                let t = dynamics::off_ground_joint_torques(
+                    &r,
+                    [c[0][i], c[1][i]],
+                    [c[2][i], c[3][i]],
+                    [c[4][i], c[5][i]],
+                    base_held,
+                );
+                (t[0], t[1])
+            })
+            .unzip()
+    });
+    let d = PyDict::new(py);
+    d.set_item("tau1", PyArray1::from_vec(py, t1))?;
+    d.set_item("tau2", PyArray1::from_vec(py, t2))?;
+    Ok(d)
+}
+
 /// The static stance map `f = -J^-T tau`: `{"fx", "fz"}` (N) from joint torques (N m).
 #[pyfunction]
 fn torque_to_grf<'py>(
@@ -429,6 +472,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(joint_view, m)?)?;
     m.add_function(wrap_pyfunction!(momentum_view, m)?)?;
     m.add_function(wrap_pyfunction!(torque_to_grf, m)?)?;
+    m.add_function(wrap_pyfunction!(torque_view, m)?)?;
     m.add_function(wrap_pyfunction!(effect_names, m)?)?;
     Ok(())
 }

@@ -18,6 +18,9 @@
 //!   the foot centre, one value per control period; float64 array-like) with rate `dh_d` (m/s;
 //!   central differences of `h_d` when None), starting settled at `h_d[0]`. Same PD, plant and
 //!   sensors as `simulate`; GIL released.
+//! - `simulate_lifted(robot, q1_d, q2_d, dq1_d=None, dq2_d=None, seed=0, effects=None)` -> the
+//!   same columns for the lifted leg (carriage held, foot in the air) tracking joint references
+//!   (rad, one per control period); GIL released.
 //! - `simulation_plan(robot, trajectory, samples=None, seed=0, effects=None, joint_margin=0.0)`
 //!   -> rows of each planned run.
 //! - `trajectory_set(robot, name, samples, seed=0, joint_margin=0.0)` -> the set's trajectories
@@ -279,6 +282,64 @@ fn simulate_reference<'py>(
     Ok(d)
 }
 
+/// Simulate the lifted leg (carriage held on a stop, foot in the air) tracking joint references
+/// `q1_d`, `q2_d` (rad, one value per control period) with rates `dq1_d`, `dq2_d` (rad/s;
+/// central differences when None); the measured-log columns as a dict of float64 arrays (`grf`
+/// the load cell's reading of no force, `contact` 0).
+#[pyfunction]
+#[pyo3(signature = (robot, q1_d, q2_d, dq1_d = None, dq2_d = None, seed = 0, effects = None))]
+#[allow(clippy::too_many_arguments)] // the Python keyword arguments, one each
+fn simulate_lifted<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    q1_d: PyArrayLike1<'py, f64, AllowTypeChange>,
+    q2_d: PyArrayLike1<'py, f64, AllowTypeChange>,
+    dq1_d: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
+    dq2_d: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
+    seed: u64,
+    effects: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let mut r = robot.inner.clone();
+    if let Some(e) = effects {
+        r.effects = effects_from_dict(r.effects, e)?;
+    }
+    r.validate().map_err(crate::model::model_err)?;
+    let a = q1_d.as_array().to_vec();
+    let b = q2_d.as_array().to_vec();
+    if a.len() != b.len() {
+        return Err(PyValueError::new_err(format!(
+            "`q2_d` has {} samples, `q1_d` has {}",
+            b.len(),
+            a.len()
+        )));
+    }
+    let dt = r.control_period;
+    let rate = |x: Option<PyArrayLike1<'py, f64, AllowTypeChange>>, q: &[f64], name: &str| match x {
+        Some(v) if v.as_array().len() != q.len() => Err(PyValueError::new_err(format!(
+            "`{name}` has {} samples, `q1_d` has {}",
+            v.as_array().len(),
+            q.len()
+        ))),
+        Some(v) => Ok(v.as_array().to_vec()),
+        None => Ok(leg_sim::reference_rate(q, dt)),
+    };
+    let da = rate(dq1_d, &a, "dq1_d")?;
+    let db = rate(dq2_d, &b, "dq2_d")?;
+    let q: Vec<[f64; 2]> = a.iter().zip(&b).map(|(x, y)| [*x, *y]).collect();
+    let dq: Vec<[f64; 2]> = da.iter().zip(&db).map(|(x, y)| [*x, *y]).collect();
+    let data = py
+        .detach(move || {
+            let mut out = leg_sim::RunData::default();
+            leg_sim::lifted_into(&r, &q, &dq, seed, &SimOptions::default(), &mut out).map(|_| out)
+        })
+        .map_err(sim_err)?;
+    let d = PyDict::new(py);
+    for (name, values) in leg_sim::COLUMNS.iter().zip(data.columns) {
+        d.set_item(*name, PyArray1::from_vec(py, values))?;
+    }
+    Ok(d)
+}
+
 /// Rows of each run that `simulate` with the same arguments would produce, in order.
 #[pyfunction]
 #[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, joint_margin = 0.0))]
@@ -319,6 +380,7 @@ fn trajectory_set<'py>(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_reference, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_lifted, m)?)?;
     m.add_function(wrap_pyfunction!(simulation_plan, m)?)?;
     m.add_function(wrap_pyfunction!(trajectory_set, m)?)?;
     m.add("TRAJECTORY_SETS", leg_sim::SET_NAMES.to_vec())?;

@@ -215,6 +215,32 @@ pub fn torque_to_grf(robot: &Robot, q: [f64; 2], tau: [f64; 2]) -> [f64; 2] {
     solve_transpose(robot, q, Vector2::new(-tau[0], -tau[1]))
 }
 
+/// Joint torques (N m) the rigid-body model needs for a motion off the ground (no contact
+/// force): joint angles `q` (rad), rates `dq` (rad/s), accelerations `ddq` (rad/s^2). The
+/// joint rows of `M ddx + h = S^T tau`, the standard identification equation.
+///
+/// `base_held`: the carriage is held on a stop (the leg lifted for identification), so
+/// `ddz = 0`; otherwise the base flies freely on the guide (flight phase, guide friction
+/// neglected) and `ddz` follows from the base row, `M_zz ddz + M_zq ddq + h_z = 0`.
+pub fn off_ground_joint_torques(
+    robot: &Robot,
+    q: [f64; 2],
+    dq: [f64; 2],
+    ddq: [f64; 2],
+    base_held: bool,
+) -> [f64; 2] {
+    let m = mass_matrix(robot, q);
+    let h = bias(robot, q, dq);
+    let ddz = if base_held {
+        0.0
+    } else {
+        -(m[(0, 1)] * ddq[0] + m[(0, 2)] * ddq[1] + h[0]) / m[(0, 0)]
+    };
+    let ddx = Vector3::new(ddz, ddq[0], ddq[1]);
+    let lhs = m * ddx + h;
+    [lhs[1], lhs[2]]
+}
+
 /// Constrained stance dynamics: the generalized accelerations `ddx` and the GRF `f = (fx, fz)`
 /// for state `(q, dq)` with the foot rolling without slipping, given joint torques `tau`.
 /// Solves `[M, -J_c^T; J_c, 0] [ddx; f] = [S^T tau - h; -dJ_c dx]`. `dq` are the joint rates;
@@ -262,6 +288,31 @@ mod tests {
         unequal.calf.com = 0.08;
         unequal.effects.extra_base_mass = 0.4;
         vec![Robot::seed(), Robot::authors(), unequal]
+    }
+
+    #[test]
+    fn off_ground_torques_invert_the_flight_and_held_dynamics() {
+        for r in robots() {
+            let (q, dq, tau) = ([0.7, -1.1], [1.3, -2.0], [1.5, -0.8]);
+            // free base: the inverse of flight_forward_dynamics
+            let ddx = flight_forward_dynamics(&r, q, dq, tau).expect("mass matrix positive");
+            let back = off_ground_joint_torques(&r, q, dq, [ddx[1], ddx[2]], false);
+            assert!(
+                (back[0] - tau[0]).abs() < 1e-9 && (back[1] - tau[1]).abs() < 1e-9,
+                "{back:?}"
+            );
+            // held base at rest: the gravity torques
+            let g = gravity_forces(&r, q);
+            let held = off_ground_joint_torques(&r, q, [0.0, 0.0], [0.0, 0.0], true);
+            assert!((held[0] - g[1]).abs() < 1e-12 && (held[1] - g[2]).abs() < 1e-12);
+            // held base in motion: the joint block of M ddq + h
+            let ddq = [3.0, -4.0];
+            let m = mass_matrix(&r, q);
+            let h = bias(&r, q, dq);
+            let t = off_ground_joint_torques(&r, q, dq, ddq, true);
+            assert!((t[0] - (m[(1, 1)] * ddq[0] + m[(1, 2)] * ddq[1] + h[1])).abs() < 1e-12);
+            assert!((t[1] - (m[(2, 1)] * ddq[0] + m[(2, 2)] * ddq[1] + h[2])).abs() < 1e-12);
+        }
     }
 
     #[test]

@@ -14,11 +14,13 @@
 //! - [`simulate_run`] / [`simulate_dataset`]: the PD controller on Plant + Sensors, producing the
 //!   project's measured-log columns; datasets run in parallel with rayon and are bit-for-bit
 //!   deterministic for a seed. [`simulate_reference`] runs the same loop on an explicit sampled
-//!   hip-height reference (e.g. to replay a logged motion).
+//!   hip-height reference (e.g. to replay a logged motion); [`simulate_lifted`] runs it on the
+//!   lifted leg (carriage held, foot in the air) tracking a joint-space reference.
 
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod lifted;
 pub mod plant;
 pub mod rng;
 pub mod run;
@@ -26,7 +28,8 @@ pub mod sensors;
 pub mod sets;
 
 pub use error::SimError;
-pub use plant::{Plant, PlantConfig, PlantState};
+pub use lifted::{lifted_into, simulate_lifted};
+pub use plant::{LIFT_CLEARANCE, Plant, PlantConfig, PlantState};
 pub use run::{
     COLUMNS, PlannedRun, RunData, SimOptions, plan_dataset, reference_into, reference_rate,
     run_seed, simulate_dataset, simulate_dataset_with, simulate_planned, simulate_reference,

@@ -34,6 +34,9 @@
 //!   load-side (calf) angle; in stance the knee load keeps one sign, the gap stays closed and
 //!   the backlash shows only where the knee torque reverses (flight, landings).
 //!
+//! - [`Plant::lifted`] holds the carriage on a stop (the guide coordinate limited to one height)
+//!   with the foot in the air at every joint angle: the leg lifted for joint identification.
+//!
 //! # Solver
 //! Time step = the robot's control period (1 ms), 2 internal substeps
 //! ([`PlantConfig::solver_iterations`]), contact recycling off (recycling puts noise on the contact
@@ -59,6 +62,9 @@ use rapier2d::math::{Real, Vector};
 use rapier2d::prelude::*;
 
 use crate::error::SimError;
+
+/// Height of the foot above the ground when lifted ([`Plant::lifted`]) with the leg straight, m.
+pub const LIFT_CLEARANCE: f64 = 0.05;
 
 /// Solver settings of the plant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,6 +154,35 @@ impl Plant {
 
     /// As [`Plant::new`] with explicit solver settings.
     pub fn with_config(robot: &Robot, h0: f64, config: PlantConfig) -> Result<Self, SimError> {
+        let q0 = kinematics::inverse(robot, h0)?;
+        Self::build(robot, h0 + robot.foot_radius, q0, config, false)
+    }
+
+    /// Build the plant *lifted*: the carriage held on a stop with the hip [`LIFT_CLEARANCE`] m
+    /// higher than the straight leg reaches (`z = l1 + l2 + foot_radius + LIFT_CLEARANCE`), so
+    /// the foot never touches the ground, and the joints at `q0` (rad), at rest. The guide's
+    /// coordinate is held by a rigid limit constraint at that height; everything else (joints,
+    /// friction, armature, torque scale, backlash) is as in stance.
+    pub fn lifted(robot: &Robot, q0: [f64; 2], config: PlantConfig) -> Result<Self, SimError> {
+        if !q0.iter().all(|q| q.is_finite()) {
+            return Err(SimError::Parameter {
+                name: "q0",
+                reason: "joint angles must be finite".into(),
+            });
+        }
+        let z0 = robot.reach() + robot.foot_radius + LIFT_CLEARANCE;
+        Self::build(robot, z0, q0, config, true)
+    }
+
+    /// The plant with the hip at height `z0` (m above the ground), joints at `q0`; `held`
+    /// fixes the guide at `z0`.
+    fn build(
+        robot: &Robot,
+        z0: f64,
+        q0: [f64; 2],
+        config: PlantConfig,
+        held: bool,
+    ) -> Result<Self, SimError> {
         robot.effects.validate()?;
         if config.solver_iterations == 0 {
             return Err(SimError::Parameter {
@@ -162,7 +197,6 @@ impl Plant {
                 reason: "must be positive".into(),
             });
         }
-        let q0 = kinematics::inverse(robot, h0)?;
         let fx = &robot.effects;
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, -r(robot.gravity));
@@ -191,7 +225,6 @@ impl Plant {
         );
         let guide = world.insert_body(RigidBodyBuilder::fixed());
 
-        let z0 = h0 + robot.foot_radius;
         let dynamic = |mass: f64, com_y: f64, inertia: f64| {
             RigidBodyBuilder::dynamic()
                 .translation(Vector::new(0.0, r(z0)))
@@ -225,7 +258,10 @@ impl Plant {
         let knee_anchor = Vector::new(0.0, -r(robot.thigh.length));
         let mb = &mut world.multibody_joints;
         let bodies = &mut world.bodies;
-        let guide_joint = PrismaticJointBuilder::new(Vector::Y);
+        let mut guide_joint = PrismaticJointBuilder::new(Vector::Y);
+        if held {
+            guide_joint = guide_joint.limits([r(z0), r(z0)]);
+        }
         mb.insert(guide, base, guide_joint, true)
             .ok_or(SimError::Build("guide joint"))?;
         let mut hip = RevoluteJointBuilder::new();

@@ -158,3 +158,116 @@ def simulate_stance(
     out["t"] = np.arange(n) * dt
     out["h_d"] = np.asarray(h_ref, float)
     return out
+
+
+def cubic_reference(duration: float, dt: float, seed: int = 0, lo: float = 0.2, hi: float = 0.4) -> np.ndarray:
+    """Desired hip height (m) per sample: rest-to-rest cubic moves between random heights in
+    ``[lo, hi]`` (move time 0.4..1.5 s, rest 0.2..0.8 s), starting at rest."""
+    rng = np.random.default_rng(seed)
+    n = int(round(duration / dt))
+    h = np.empty(n)
+    cur = 0.5 * (lo + hi)
+    i = 0
+    hold = int(0.5 / dt)
+    h[:hold] = cur
+    i = hold
+    while i < n:
+        to = rng.uniform(lo, hi)
+        m = int(round(rng.uniform(0.4, 1.5) / dt))
+        s = np.arange(m) / m
+        seg = cur + (to - cur) * (3 * s * s - 2 * s**3)
+        k = min(m, n - i)
+        h[i : i + k] = seg[:k]
+        i += k
+        r = min(int(round(rng.uniform(0.2, 0.8) / dt)), n - i)
+        h[i : i + r] = to
+        i += r
+        cur = to
+    return h
+
+
+def lifted_reference(p: RobotParams, duration: float, dt: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Joint references ``(q1d, q2d)`` (rad) of the lifted identification motion
+    (:func:`grf_train.closeloop.experiments.lifted_sweep`: independent hip and knee multi-sines
+    faded in from the rest pose; random phases for ``seed``)."""
+    from grf_train.closeloop.experiments import lifted_sweep, sample_joint_multisine
+
+    return sample_joint_multisine(lifted_sweep(p, duration, seed), dt)
+
+
+def simulate_lifted(
+    p: RobotParams,
+    q_ref: tuple[np.ndarray, np.ndarray],
+    dt: float = 0.001,
+    effects: dict[str, float] | None = None,
+    seed: int = 0,
+    substeps: int = 4,
+    kp: float = 70.0,
+    kd: float = 2.5,
+    torque_limit: float = 13.0,
+) -> dict[str, np.ndarray]:
+    """Simulate the leg with the carriage held (base fixed, foot in the air) tracking joint
+    references ``q_ref`` with the joint PD. Returns the standard columns; ``grf`` is the load
+    cell's reading (zero force plus its noise)."""
+    e = dict(effects or {})
+    rng = np.random.default_rng(seed)
+    q1r, q2r = q_ref
+    n = len(q1r)
+    l1 = p.thigh.length
+    m1, m2 = p.thigh.mass, p.calf.mass
+    a1, a2 = p.thigh.com, p.calf.com
+    i1, i2 = p.thigh.inertia, p.calf.inertia
+    g = p.gravity
+    scale = e.get("torque_scale", 1.0)
+    ch, ck = e.get("hip_coulomb", 0.0), e.get("knee_coulomb", 0.0)
+    vh, vk = e.get("hip_viscous", 0.0), e.get("knee_viscous", 0.0)
+    ripple = e.get("knee_ripple", 0.0)
+    delay = int(round(e.get("state_delay", 0.0) / dt))
+    q = np.array([q1r[0], q2r[0]], float)
+    dq = np.zeros(2)
+    h = dt / substeps
+    hist_q = [q.copy() for _ in range(delay + 1)]
+    hist_dq = [dq.copy() for _ in range(delay + 1)]
+    dq1r, dq2r = np.gradient(q1r, dt), np.gradient(q2r, dt)
+    out = {k: np.zeros(n) for k in ("q1", "q2", "dq1", "dq2", "tau1", "tau2")}
+    for step in range(n):
+        qm, dqm = hist_q[0], hist_dq[0]
+        tau = np.array([kp * (q1r[step] - qm[0]) + kd * (dq1r[step] - dqm[0]),
+                        kp * (q2r[step] - qm[1]) + kd * (dq2r[step] - dqm[1])])
+        tau = np.clip(tau, -torque_limit, torque_limit)
+        for _ in range(substeps):
+            t1, t2 = q
+            w1, w2 = dq
+            s1, c1 = math.sin(t1), math.cos(t1)
+            s12, c12 = math.sin(t1 + t2), math.cos(t1 + t2)
+            w12 = w1 + w2
+            # Lagrangian of two links on a fixed hip: point masses plus pitch inertias.
+            j1 = np.array([[a1 * c1, 0.0], [a1 * s1, 0.0]])
+            j2 = np.array([[l1 * c1 + a2 * c12, a2 * c12], [l1 * s1 + a2 * s12, a2 * s12]])
+            mm = m1 * j1.T @ j1 + m2 * j2.T @ j2
+            mm += np.array([[i1 + i2 + p.hip_armature, i2], [i2, i2 + p.knee_armature]])
+            vp1 = np.array([-a1 * s1 * w1 * w1, a1 * c1 * w1 * w1])
+            vp2 = np.array([-l1 * s1 * w1 * w1 - a2 * s12 * w12 * w12, l1 * c1 * w1 * w1 + a2 * c12 * w12 * w12])
+            bias = m1 * j1.T @ vp1 + m2 * j2.T @ vp2
+            bias += np.array([g * (m1 * a1 * s1 + m2 * (l1 * s1 + a2 * s12)), g * m2 * a2 * s12])
+            fric = np.array([ch * math.tanh(w1 / 0.01) + vh * w1,
+                             ck * math.tanh(w2 / 0.01) + vk * w2 + ripple * math.sin(20.0 * t2)])
+            ddq = np.linalg.solve(mm, scale * tau - fric - bias)
+            dq = dq + h * ddq
+            q = q + h * dq
+        hist_q.append(q.copy())
+        hist_dq.append(dq.copy())
+        hist_q.pop(0)
+        hist_dq.pop(0)
+        out["q1"][step], out["q2"][step] = qm
+        out["dq1"][step], out["dq2"][step] = dqm
+        out["tau1"][step], out["tau2"][step] = tau
+    grf = np.zeros(n)
+    if e.get("grf_noise", 0.0) > 0:
+        grf = grf + rng.normal(0, e["grf_noise"], n)
+    if e.get("encoder_noise", 0.0) > 0:
+        out["q1"] = out["q1"] + rng.normal(0, e["encoder_noise"], n)
+        out["q2"] = out["q2"] + rng.normal(0, e["encoder_noise"], n)
+    out["grf"] = grf
+    out["t"] = np.arange(n) * dt
+    return out

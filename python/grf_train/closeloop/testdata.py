@@ -25,28 +25,41 @@ def simulate(effects: dict[str, float], seconds: float, seed: int = 1, robot: st
              engine: str | None = None, trajectory: str = "sine-grid") -> dict[str, np.ndarray]:
     """Simulate ``seconds`` of motion with ``effects`` (nuisances included) with ``engine``
     ``"grf_rs"`` (default; ``trajectory`` is a ``grf_rs.simulate`` set: sine-grid, random,
-    cubic, mix) or ``"refsim"`` (sine grid only)."""
+    cubic, mix, or ``lifted``: ``grf_rs.simulate_lifted`` on the lifted sweep) or ``"refsim"`` (``sine-grid`` or ``cubic`` stance, or ``lifted``: the carriage
+    held, joint multi-sines)."""
     engine = engine or "grf_rs"
     n = int(round(seconds * 1000))
     if engine == "grf_rs":
         import grf_rs
 
         r = grf_rs.Robot.load(robot)
-        cols = grf_rs.simulate(r, trajectory, n, seed, effects=dict(effects))
+        if trajectory == "lifted":
+            from grf_train.closeloop.experiments import lifted_sweep, sample_joint_multisine
+
+            q1, q2 = sample_joint_multisine(lifted_sweep(load_params(robot), seconds, seed), 0.001)
+            cols = grf_rs.simulate_lifted(r, q1, q2, seed=seed, effects=dict(effects))
+        else:
+            cols = grf_rs.simulate(r, trajectory, n, seed, effects=dict(effects))
         return {k: np.asarray(v, float) for k, v in cols.items()}
-    if trajectory != "sine-grid":
-        raise ValueError(f"engine refsim simulates the sine grid only, not {trajectory!r}")
     p = load_params(robot)
-    h = refsim.sine_grid_reference(seconds, 0.001, seed)
+    if trajectory == "lifted":
+        q = refsim.lifted_reference(p, seconds, 0.001, seed)
+        return refsim.simulate_lifted(p, q, 0.001, effects=effects, seed=seed + 100, substeps=2)
+    if trajectory == "cubic":
+        h = refsim.cubic_reference(seconds, 0.001, seed)
+    elif trajectory == "sine-grid":
+        h = refsim.sine_grid_reference(seconds, 0.001, seed)
+    else:
+        raise ValueError(f"engine refsim simulates sine-grid, cubic or lifted, not {trajectory!r}")
     return refsim.simulate_stance(p, h, 0.001, effects=effects, seed=seed + 100, substeps=2)
 
 
 def make_log(path: Path, effects: dict[str, float], seconds: float = 30.0, seed: int = 1,
-             nuisance: bool = True, engine: str | None = None) -> Path:
+             nuisance: bool = True, engine: str | None = None, trajectory: str = "sine-grid") -> Path:
     """Write a standard 8-column CSV log with ``effects`` (plus nuisances) to ``path``."""
     eff = dict(NUISANCE) if nuisance else {}
     eff.update(effects)
-    return write_log(path, simulate(eff, seconds, seed, engine=engine))
+    return write_log(path, simulate(eff, seconds, seed, engine=engine, trajectory=trajectory))
 
 
 def write_log(path: Path, cols: dict[str, np.ndarray]) -> Path:

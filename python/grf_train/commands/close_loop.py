@@ -18,7 +18,10 @@ HELP = "trace the sim-to-real residual to missing physics, update the model, rep
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Command-line options."""
-    parser.add_argument("--measured", required=True, help="measured log: CSV (t,q1,q2,dq1,dq2,tau1,tau2,grf, or 2 columns estimate,grf) or .npz")
+    parser.add_argument("--measured", required=True, action="append",
+                        help="measured log: CSV (t,q1,q2,dq1,dq2,tau1,tau2,grf, or 2 columns estimate,grf), .npz or "
+                             "driver .mcap; repeat for several joint-state logs of one robot (e.g. a stance log and a "
+                             "lifted one): each log's rows enter every view that applies")
     parser.add_argument("--robot", default="default", help="current model: default | seed | authors | robot TOML (default: default)")
     parser.add_argument("--out", required=True, help="output directory (report.json, report.md, plots, robot.toml)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
@@ -45,9 +48,16 @@ def run(args: argparse.Namespace) -> int:
                          "uncertainties are their spread)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cols = read_measured(args.measured)
-    kind = kind_of(cols)
-    dt = sample_period(cols)
+    paths = list(args.measured)
+    logs = [read_measured(m) for m in paths]
+    kinds = [kind_of(c) for c in logs]
+    dts = [sample_period(c) for c in logs]
+    if len(logs) > 1 and any(k != "joint" for k in kinds):
+        bad = next(m for m, k in zip(paths, kinds, strict=True) if k != "joint")
+        raise ValueError(f"{bad}: an estimate log; several --measured logs must all be joint-state logs")
+    if any(abs(d - dts[0]) > 1e-3 * dts[0] for d in dts):
+        raise ValueError("the logs have different sample periods: " + ", ".join(f"{m} {d * 1e3:.3g} ms" for m, d in zip(paths, dts, strict=True)))
+    cols, kind, dt = logs[0], kinds[0], dts[0]
     if kind == "joint":
         from grf_train.closeloop.pipeline import Options, run_joint
 
@@ -58,20 +68,21 @@ def run(args: argparse.Namespace) -> int:
             resim=not args.no_resim,
             stage1=args.stage1,
             stage1_after=args.stage1_after,
-            log_path=str(args.measured),
+            log_path=str(paths[0]),
+            log_names=[str(m) for m in paths],
             progress=not args.quiet and sys.stderr.isatty(),
         )
         if args.retrain:
             from grf_train.closeloop.retrain import retrain_pair
 
             opts.retrain = lambda robot_path: retrain_pair(args.robot, robot_path, out)
-        report = run_joint(cols, dt, out, opts)
+        report = run_joint(logs if len(logs) > 1 else cols, dt, out, opts)
     else:
         from grf_train.closeloop.signal_level import run_estimate
 
         report = run_estimate(cols, dt, out, fit_fraction=args.fit_fraction, bootstrap=args.bootstrap,
                               bridges=not args.no_bridge, progress=not args.quiet and sys.stderr.isatty())
-    report["measured"] = str(args.measured)
+    report["measured"] = str(paths[0]) if len(paths) == 1 else [str(m) for m in paths]
     report["timing"]["command_s"] = time.perf_counter() - t0
     clean = rep.write(out, report)
     if args.json:

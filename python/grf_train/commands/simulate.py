@@ -7,6 +7,13 @@ has exactly ``--samples`` rows in the measured-log format (``t,q1,q2,dq1,dq2,tau
 then ``contact,grf_x,z_base,run,h_d,grf_true``); the file format follows the extension of
 ``--out`` (``.csv`` or ``.npz``). Same arguments, same bytes. The summary names the runs in
 which a joint reaches its stop: no estimator that reads the motor torques can know the GRF there.
+
+``--lifted`` simulates the leg lifted instead (the carriage held on a stop, the foot never
+touching): the joints follow the lifted identification trajectory (independent hip and knee
+multi-sines within the joint limits, faded in from the rest pose;
+``grf_train.closeloop.experiments``), or the ``joint_multisine`` file given with
+``--trajectory-file`` (as close-loop writes it); ``grf`` is then the load cell's reading of no
+force. Such a log, next to a stance log, separates per-joint effects in close-loop.
 """
 
 from __future__ import annotations
@@ -39,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--joint-margin", type=float, default=0.0, metavar="RAD",
                         help="plan the set's motions for joints this far off their stops, rad "
                         "(e.g. 0.17 = 10 deg; the robot keeps its stops; default 0)")
+    parser.add_argument("--lifted", action="store_true",
+                        help="the leg lifted (carriage held, foot in the air) following the lifted identification "
+                             "trajectory (joint multi-sines); --trajectory is then ignored")
+    parser.add_argument("--trajectory-file", metavar="FILE",
+                        help="with --lifted: a joint_multisine trajectory TOML (as close-loop writes it)")
     parser.add_argument("--out", required=True, help="output log: FILE.csv or FILE.npz")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -83,6 +95,32 @@ def simulate_columns(robot: object, trajectory: str, samples: int, seed: int,
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
+def simulate_lifted(robot: object, spec_robot: str, samples: int, seed: int, effects: dict[str, float],
+                    trajectory_file: str | None = None) -> dict[str, np.ndarray]:
+    """``samples`` rows of the lifted leg following the lifted identification trajectory (or a
+    ``joint_multisine`` file); the trajectory repeats when the file is shorter."""
+    import grf_rs
+    import tomllib
+
+    from grf_train.closeloop.experiments import lifted_sweep, sample_joint_multisine
+    from grf_train.closeloop.robot import load_params
+
+    dt = robot.control_period  # type: ignore[attr-defined]
+    if trajectory_file:
+        try:
+            spec = tomllib.loads(Path(trajectory_file).read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"--trajectory-file {trajectory_file}: {exc}") from exc
+        if spec.get("kind") != "joint_multisine":
+            raise ValueError(f"--trajectory-file {trajectory_file}: kind {spec.get('kind')!r}, expected 'joint_multisine'")
+        spec = dict(spec, duration=samples * dt)
+    else:
+        spec = lifted_sweep(load_params(spec_robot), samples * dt, seed)
+    q1, q2 = sample_joint_multisine(spec, dt)
+    cols = grf_rs.simulate_lifted(robot, q1, q2, seed=seed, effects=effects)
+    return {k: np.asarray(v, float) for k, v in cols.items()}
+
+
 def run(args: argparse.Namespace) -> int:
     """Simulate, write ``--out``, print a one-line summary."""
     import grf_rs
@@ -97,8 +135,13 @@ def run(args: argparse.Namespace) -> int:
     effects = parse_effects(args.effect)
     robot = grf_rs.Robot.load(args.robot)
     start = time.perf_counter()
-    cols = simulate_columns(robot, args.trajectory, args.samples, args.seed, effects,
-                            progress=not args.no_progress, joint_margin=args.joint_margin)
+    if args.trajectory_file and not args.lifted:
+        raise ValueError("--trajectory-file: a joint-space trajectory; it needs --lifted")
+    if args.lifted:
+        cols = simulate_lifted(robot, args.robot, args.samples, args.seed, effects, args.trajectory_file)
+    else:
+        cols = simulate_columns(robot, args.trajectory, args.samples, args.seed, effects,
+                                progress=not args.no_progress, joint_margin=args.joint_margin)
     sim_s = time.perf_counter() - start
     grf_rs.write_log(args.out, cols, overwrite=args.overwrite)
     total_s = time.perf_counter() - start
@@ -114,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
         "simulate_s": round(sim_s, 3),
         "total_s": round(total_s, 3),
         "robot": args.robot,
-        "trajectory": args.trajectory,
+        "trajectory": "lifted" if args.lifted else args.trajectory,
         "seed": args.seed,
         "effects": effects,
         "joint_margin": args.joint_margin,
