@@ -185,3 +185,42 @@ def test_joint_margin_plans_the_motions_off_the_stops(tmp_path: Path) -> None:
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode != 0 and "joint_margin" in res.stderr and "no range" in res.stderr
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_lifted_leg_keeps_the_foot_in_the_air_and_shows_each_joints_friction(robot: object) -> None:
+    from grf_train.closeloop.experiments import lifted_sweep, sample_joint_multisine
+    from grf_train.closeloop.robot import load_params
+    from grf_train.closeloop.torque_views import compute_torque_views
+
+    p = load_params("default")
+    q1, q2 = sample_joint_multisine(lifted_sweep(p, 6.0, 1), 0.001)
+    cols = {k: np.asarray(v, float) for k, v in
+            grf_rs.simulate_lifted(robot, q1, q2, seed=1, effects={"knee_coulomb": 0.3}).items()}
+    assert list(cols) == COLUMNS and cols["grf"].shape == (6000,)
+    assert np.all(cols["contact"] == 0) and np.all(np.abs(cols["grf_true"]) < 1e-9)
+    assert np.ptp(cols["z_base"]) < 1e-3  # the carriage is held
+    assert np.max(np.abs(cols["q2"][1000:] - q2[1000:])) < 0.2
+    # rapier's dry friction shows on the knee's own torque row, not on the hip's
+    tv = compute_torque_views(p, cols, 0.001)
+    r = tv.measured - tv.model
+    hip, knee = np.sqrt(np.mean(r[0][tv.mask[0]] ** 2)), np.sqrt(np.mean(r[1][tv.mask[1]] ** 2))
+    assert knee == pytest.approx(0.3, rel=0.2) and hip < 0.05, (hip, knee)
+
+
+def test_cli_lifted_and_trajectory_files(tmp_path: Path) -> None:
+    from grf_train.closeloop.experiments import fast_moves, to_toml
+    from grf_train.closeloop.robot import load_params
+
+    out = tmp_path / "lifted.csv"
+    done = subprocess.run(CLI + ["simulate", "--lifted", "--samples", "3000", "--out", str(out), "--json"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert '"flight_fraction": 1.0' in done.stdout
+    fast = tmp_path / "fast.toml"
+    fast.write_text(to_toml(fast_moves(load_params("default"))))
+    done = subprocess.run(CLI + ["simulate", "--trajectory-file", str(fast), "--samples", "3000",
+                                 "--out", str(tmp_path / "fast.csv")], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    done = subprocess.run(CLI + ["simulate", "--trajectory-file", str(fast), "--lifted", "--samples", "300",
+                                 "--out", str(tmp_path / "x.csv")], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode != 0 and "joint_multisine" in done.stderr

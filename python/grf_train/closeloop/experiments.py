@@ -44,6 +44,7 @@ LIFTED_KNEE = ((0.31, 0.3), (0.83, 0.17), (1.71, 0.07))
 LIFTED_FADE_S = 2.0
 LIFTED_DURATION_S = 30.0
 LIMIT_MARGIN = 0.1  # rad kept from each joint limit
+FAST_MAX_ACC_G = 0.4  # peak base acceleration of the fast stance moves, share of gravity
 JOINT_EFFECTS = ("hip_coulomb", "knee_coulomb", "hip_viscous", "knee_viscous", "torque_scale")
 TIMING_EFFECTS = ("state_delay", "sensor_lag")
 
@@ -82,17 +83,22 @@ def sample_joint_multisine(spec: dict, dt: float) -> tuple[np.ndarray, np.ndarra
 
 def fast_moves(p: RobotParams, duration: float = 30.0) -> dict:
     """Faster stance moves for delays and lags: hip-height sinusoids from rest at the top, at
-    1.5, 2.5 and 3.5 Hz, within the robot's height range (a ``leg_model::Trajectory``)."""
+    1.5, 2.5 and 3.5 Hz, within the robot's height range, the amplitude capped so that the foot
+    stays on the ground (a ``leg_model::Trajectory``)."""
     lo, hi = _height_range(p)
     h0 = 0.5 * (lo + hi)
     amp = min(0.03, 0.4 * (hi - lo))
     parts = [{"kind": "hold", "h": h0 + amp, "duration": 1.0}]
     per = duration / 3.0
+    top = h0 + amp
     for f in (1.5, 2.5, 3.5):
+        # peak acceleration at most FAST_MAX_ACC_G of gravity: the foot stays on the ground
+        a = min(amp, FAST_MAX_ACC_G * p.gravity / (2 * math.pi * f) ** 2)
         cycles = max(1, int(per * f))
-        parts.append({"kind": "sine", "h0": h0, "amplitude": amp, "frequency": f, "phase": math.pi / 2,
+        parts.append({"kind": "cubic", "from": top, "to": h0 + a, "move_time": 0.5, "hold": 0.3})
+        parts.append({"kind": "sine", "h0": h0, "amplitude": a, "frequency": f, "phase": math.pi / 2,
                       "duration": cycles / f})
-        parts.append({"kind": "hold", "h": h0 + amp, "duration": 0.5})
+        top = h0 + a
     return {"kind": "sequence", "parts": parts}
 
 
@@ -128,7 +134,8 @@ def to_toml(spec: dict) -> str:
 def propose(out: Path, p: RobotParams, robot: str, confounded: list[dict], timing_hint: str | None,
             measured: list[str]) -> list[dict]:
     """Write the separating experiments' trajectory files into ``out`` and return the proposals
-    (``for``, ``why``, ``trajectory``, ``record`` and ``robot`` command lines, ``then``)."""
+    (``for``, ``why``, ``trajectory``, ``record``: the command that records it in simulation,
+    ``robot``: the driver command on the robot, ``then``: the close-loop run that uses it)."""
     proposals = []
     joint_sets = [c for c in confounded if any(e in JOINT_EFFECTS for e in c["effects"])]
     logs = " ".join(f"--measured {m}" for m in measured)
@@ -142,10 +149,11 @@ def propose(out: Path, p: RobotParams, robot: str, confounded: list[dict], timin
             "why": "in stance these effects enter the vertical GRF only in a fixed combination; lifted, "
                    "each joint's friction shows in its own torque equation",
             "trajectory": str(path),
-            "record": f"leg-driver run --sim --lifted --trajectory {path} --duration {LIFTED_DURATION_S:g} --log lifted.mcap",
+            "record": f"grf-train simulate --lifted --trajectory-file {path} --samples {int(LIFTED_DURATION_S * 1000)} "
+                      f"--robot {robot} --out lifted.csv",
             "robot": f"leg-driver run --config CONFIG --lifted --trajectory {path} --duration {LIFTED_DURATION_S:g} "
                      "--log lifted.mcap  (robot hoisted, the carriage on its stop)",
-            "then": f"grf-train close-loop {logs} --measured lifted.mcap --robot {robot} --out DIR",
+            "then": f"grf-train close-loop {logs} --measured lifted.csv --robot {robot} --out DIR",
         })
     timing_sets = [c for c in confounded if any(e in TIMING_EFFECTS for e in c["effects"])]
     if timing_sets or timing_hint:
@@ -158,8 +166,8 @@ def propose(out: Path, p: RobotParams, robot: str, confounded: list[dict], timin
             "why": "on slow moves a few milliseconds of delay or lag move the GRF by hundredths of a newton; "
                    "faster moves raise that above the noise",
             "trajectory": str(path),
-            "record": f"leg-driver run --sim --trajectory {path} --duration 30 --log fast.mcap",
+            "record": f"grf-train simulate --trajectory-file {path} --samples 30000 --robot {robot} --out fast.csv",
             "robot": f"leg-driver run --config CONFIG --trajectory {path} --duration 30 --log fast.mcap",
-            "then": f"grf-train close-loop {logs} --measured fast.mcap --robot {robot} --out DIR",
+            "then": f"grf-train close-loop {logs} --measured fast.csv --robot {robot} --out DIR",
         })
     return proposals

@@ -50,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the leg lifted (carriage held, foot in the air) following the lifted identification "
                              "trajectory (joint multi-sines); --trajectory is then ignored")
     parser.add_argument("--trajectory-file", metavar="FILE",
-                        help="with --lifted: a joint_multisine trajectory TOML (as close-loop writes it)")
+                        help="a trajectory TOML instead of --trajectory: a hip-height trajectory (kind sine, cubic, "
+                             "hold, sequence), or with --lifted a joint_multisine (as close-loop writes them)")
     parser.add_argument("--out", required=True, help="output log: FILE.csv or FILE.npz")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -95,22 +96,31 @@ def simulate_columns(robot: object, trajectory: str, samples: int, seed: int,
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
+def read_trajectory_file(path: str) -> dict:
+    """A trajectory TOML (a ``leg_model::Trajectory`` table, or ``joint_multisine``) as a dict."""
+    import tomllib
+
+    try:
+        spec = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"--trajectory-file {path}: {exc}") from exc
+    if "kind" not in spec:
+        raise ValueError(f"--trajectory-file {path}: no `kind` (sine, cubic, hold, sequence, joint_multisine)")
+    return spec
+
+
 def simulate_lifted(robot: object, spec_robot: str, samples: int, seed: int, effects: dict[str, float],
                     trajectory_file: str | None = None) -> dict[str, np.ndarray]:
     """``samples`` rows of the lifted leg following the lifted identification trajectory (or a
     ``joint_multisine`` file); the trajectory repeats when the file is shorter."""
     import grf_rs
-    import tomllib
 
     from grf_train.closeloop.experiments import lifted_sweep, sample_joint_multisine
     from grf_train.closeloop.robot import load_params
 
     dt = robot.control_period  # type: ignore[attr-defined]
     if trajectory_file:
-        try:
-            spec = tomllib.loads(Path(trajectory_file).read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"--trajectory-file {trajectory_file}: {exc}") from exc
+        spec = read_trajectory_file(trajectory_file)
         if spec.get("kind") != "joint_multisine":
             raise ValueError(f"--trajectory-file {trajectory_file}: kind {spec.get('kind')!r}, expected 'joint_multisine'")
         spec = dict(spec, duration=samples * dt)
@@ -136,8 +146,12 @@ def run(args: argparse.Namespace) -> int:
     robot = grf_rs.Robot.load(args.robot)
     start = time.perf_counter()
     if args.trajectory_file and not args.lifted:
-        raise ValueError("--trajectory-file: a joint-space trajectory; it needs --lifted")
-    if args.lifted:
+        spec = read_trajectory_file(args.trajectory_file)
+        if spec.get("kind") == "joint_multisine":
+            raise ValueError(f"--trajectory-file {args.trajectory_file}: a joint-space trajectory; it needs --lifted")
+        cols = {k: np.asarray(v, float) for k, v in
+                grf_rs.simulate(robot, [spec], args.samples, args.seed, effects=effects).items()}
+    elif args.lifted:
         cols = simulate_lifted(robot, args.robot, args.samples, args.seed, effects, args.trajectory_file)
     else:
         cols = simulate_columns(robot, args.trajectory, args.samples, args.seed, effects,
