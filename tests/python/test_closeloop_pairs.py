@@ -2,8 +2,11 @@
 (carriage held, joint multi-sines), both from the independent numpy simulator with the same
 undeclared effects and realistic encoder and load-cell noise; and what a stance log alone can
 and cannot tell (confounded hip and knee friction, with the separating experiment proposed).
-Small logs keep the suite fast; the acceptance form uses 60 s and 30 s logs."""
+Small logs keep the suite fast; the acceptance form uses 60 s and 30 s logs. The CI set runs
+three pairs (clean, hip and knee Coulomb together, a state delay); every case runs with
+``GRF_CLOSELOOP_FULL=1``."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +17,7 @@ from grf_train.closeloop.experiments import sample_joint_multisine
 from grf_train.closeloop.logio import read_measured
 from grf_train.closeloop.pipeline import Options, run_joint
 
+FULL = os.environ.get("GRF_CLOSELOOP_FULL") == "1"
 STANCE_S = 24.0
 LIFTED_S = 15.0
 
@@ -25,6 +29,7 @@ CASES = {
     "state_delay": {"state_delay": 0.004},
     "knee_viscous": {"knee_viscous": 0.1},
 }
+CI_CASES = ["clean", "both_coulomb", "state_delay"]
 
 
 def logs(tmp: Path, effects: dict, lifted: bool = True) -> list[dict]:
@@ -44,7 +49,7 @@ def identified(r: dict) -> dict[str, float]:
     return {e["name"]: e["params"][e["name"]] for e in r["effects"] if e["role"] == "identified"}
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", list(CASES) if FULL else CI_CASES)
 def test_stance_and_lifted_pair_names_each_effect(tmp_path: Path, case: str) -> None:
     effects = CASES[case]
     r = analyse(tmp_path, effects)
