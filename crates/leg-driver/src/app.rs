@@ -18,7 +18,7 @@ use crate::config::{Config, ConfigError};
 use crate::driver::{Driver, DriverError, DriverParts, ExitReason, LoopStats};
 use crate::estimators::{EstimatorError, EstimatorSet, ObserverFactory, build_estimators};
 use crate::loadcell::{LoadCell, LoadCellError};
-use crate::mcaplog::{LogError, LogProducer, LogWriter, start_log};
+use crate::mcaplog::{LogError, LogProducer, LogReport, LogWriter, start_log};
 use crate::rt::{RealtimeStatus, make_realtime};
 use crate::sim::{LegSimPlant, SimMotorsSetup, SimPlant, SimShared, spawn_sim_motors};
 
@@ -369,24 +369,8 @@ pub fn prepare(
     let log_path = opts.log.clone().or_else(|| cfg.file.log.path.clone());
     let (log, log_writer) = match &log_path {
         Some(p) => {
-            let mut meta = BTreeMap::new();
-            meta.insert("config_source".into(), cfg.source.clone());
-            meta.insert(
-                "config".into(),
-                toml::to_string(&cfg.file).unwrap_or_default(),
-            );
-            meta.insert("mode".into(), if opts.sim { "sim" } else { "robot" }.into());
-            meta.insert("fast".into(), opts.fast.to_string());
-            meta.insert("effects".into(), opts.effects.join(","));
-            meta.insert(
-                "model".into(),
-                model
-                    .as_ref()
-                    .map(|m| m.display().to_string())
-                    .unwrap_or_default(),
-            );
-            meta.insert("observers".into(), estimators.observer_names().join(","));
-            let (prod, writer) = start_log(
+            let meta = run_metadata(&cfg, opts, model.as_deref(), &estimators)?;
+            let (mut prod, writer) = start_log(
                 p,
                 cfg.file.log.queue,
                 cfg.file.log.chunk_size,
@@ -394,6 +378,8 @@ pub fn prepare(
                 meta,
                 opts.overwrite,
             )?;
+            // A --fast run has no deadline: it waits for the writer rather than drop records.
+            prod.wait_when_full = opts.fast;
             (Some(prod), Some(writer))
         }
         None => {
@@ -472,15 +458,73 @@ pub fn prepare(
     })
 }
 
+/// The run's `run` metadata record: software version, resolved configuration, model file and
+/// its SHA-256, wall-clock start, options.
+fn run_metadata(
+    cfg: &Config,
+    opts: &RunOptions,
+    model: Option<&std::path::Path>,
+    estimators: &EstimatorSet,
+) -> Result<BTreeMap<String, String>, AppError> {
+    let mut meta = BTreeMap::new();
+    meta.insert("software".into(), "leg-driver".into());
+    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    let start = crate::mcaplog::unix_now_ns();
+    meta.insert("wall_clock_start_unix_ns".into(), start.to_string());
+    meta.insert(
+        "wall_clock_start_utc".into(),
+        crate::mcaplog::iso_utc(start),
+    );
+    meta.insert("config_source".into(), cfg.source.clone());
+    meta.insert(
+        "config".into(),
+        toml::to_string(&cfg.file).map_err(|e| {
+            AppError::Usage(format!("configuration cannot be written to the log: {e}"))
+        })?,
+    );
+    meta.insert("mode".into(), if opts.sim { "sim" } else { "robot" }.into());
+    meta.insert("fast".into(), opts.fast.to_string());
+    meta.insert("effects".into(), opts.effects.join(","));
+    meta.insert(
+        "model".into(),
+        model.map(|m| m.display().to_string()).unwrap_or_default(),
+    );
+    let sha = match model {
+        Some(m) => sha256_file(m)
+            .map_err(|e| AppError::Usage(format!("model {}: cannot hash it: {e}", m.display())))?,
+        None => String::new(),
+    };
+    meta.insert("model_sha256".into(), sha);
+    meta.insert("observers".into(), estimators.observer_names().join(","));
+    Ok(meta)
+}
+
+/// SHA-256 of a file, lowercase hex.
+pub fn sha256_file(path: &std::path::Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// What a finished run reports.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Outcome {
     /// Why the loop ended.
     pub exit: ExitReason,
     /// Loop statistics.
     pub stats: LoopStats,
-    /// Tick records written to the log.
-    pub written: Option<u64>,
+    /// What the log writer reports (written, dropped, lost records; its error), when logging.
+    pub log: Option<LogReport>,
     /// Real-time setup result.
     pub realtime: Option<RealtimeStatus>,
 }
@@ -508,14 +552,13 @@ pub fn execute<B: CanBus>(
     if let Some(l) = &mut p.loadcell {
         l.stop();
     }
-    let written = match p.log_writer.take() {
-        Some(w) => Some(w.finish(Some(stats.to_json()))?),
-        None => None,
-    };
+    // A log that failed is reported in the outcome, not as an error: the run itself ended
+    // safely and its summary must still be shown.
+    let log = p.log_writer.take().map(|w| w.finish(Some(stats.to_json())));
     Ok(Outcome {
         exit,
         stats,
-        written,
+        log,
         realtime,
     })
 }

@@ -232,10 +232,13 @@ pub struct LogConfig {
     /// MCAP file (overridden by `--log`); none: no log.
     #[serde(default)]
     pub path: Option<PathBuf>,
-    /// Records the queue between loop and writer holds.
+    /// Records the queue between loop and writer holds, [`LogConfig::QUEUE_RANGE`]: it absorbs
+    /// the writer's stalls (a slow disk, a loaded machine); a full queue drops records, which
+    /// the run reports (and exits non-zero for).
     #[serde(default = "default_queue")]
     pub queue: usize,
-    /// Target MCAP chunk size, bytes (what is lost at most after `kill -9`).
+    /// Target MCAP chunk size, bytes, [`LogConfig::CHUNK_RANGE`] (what is lost at most after
+    /// `kill -9`; chunks are also closed every 250 records).
     #[serde(default = "default_chunk")]
     pub chunk_size: u64,
     /// Compress chunks with zstd.
@@ -251,6 +254,43 @@ fn default_chunk() -> u64 {
 }
 fn default_true() -> bool {
     true
+}
+
+impl LogConfig {
+    /// Accepted `log.queue`, records: at least about a second at 1 kHz, at most what fits in
+    /// memory comfortably (each record is a few hundred bytes, all allocated and locked at
+    /// start).
+    pub const QUEUE_RANGE: std::ops::RangeInclusive<usize> = 1024..=262_144;
+    /// Accepted `log.chunk_size`, bytes.
+    pub const CHUNK_RANGE: std::ops::RangeInclusive<u64> = 1024..=(64 << 20);
+
+    /// Check the numbers are in their ranges; the error names the field (`log.queue`, ...).
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !Self::QUEUE_RANGE.contains(&self.queue) {
+            return Err((
+                "log.queue",
+                format!(
+                    "{} records is not in [{}, {}] (the queue must absorb about a second of writer stalls; each record takes {} bytes of memory)",
+                    self.queue,
+                    Self::QUEUE_RANGE.start(),
+                    Self::QUEUE_RANGE.end(),
+                    std::mem::size_of::<crate::record::TickRecord>()
+                ),
+            ));
+        }
+        if !Self::CHUNK_RANGE.contains(&self.chunk_size) {
+            return Err((
+                "log.chunk_size",
+                format!(
+                    "{} bytes is not in [{}, {}]",
+                    self.chunk_size,
+                    Self::CHUNK_RANGE.start(),
+                    Self::CHUNK_RANGE.end()
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for LogConfig {
@@ -636,9 +676,7 @@ impl Config {
                 "must be finite and non-zero".into(),
             ));
         }
-        if file.log.queue < 16 {
-            return Err(field("log.queue", "must hold at least 16 records".into()));
-        }
+        file.log.validate().map_err(|(f, why)| field(f, why))?;
         for o in &file.estimator.observers {
             if o != "smo" && o != "momentum" {
                 return Err(field(

@@ -4,7 +4,8 @@
 //! `grf` is the load-cell force; optional columns follow: `contact`, `grf_x`, `z_base`,
 //! `grf_true` (simulator runs only), `h_d`, then driver extras `stage1`, `bridged` (N), the
 //! observer estimates under their names (`smo`, `momentum`; N), `loadcell_age` (s), `mode`,
-//! `faults`. Optional columns may hold `nan` ("no value", e.g. `stage1` before a model is
+//! `faults`, and the references and measurements `q1_d,q2_d` (rad) and `tau1_motor,tau2_motor`
+//! (the torques the motors report, motor side, N m). Optional columns may hold `nan` ("no value", e.g. `stage1` before a model is
 //! loaded, an observer while warming up on an invalid sample), as the measured-log readers
 //! accept; an optional column with no value on any row is left out. Required columns are written
 //! as they are (a NaN `grf` without a load cell is reported, strict readers refuse it). The write
@@ -16,6 +17,15 @@
 //! force columns (`grf_x`, `grf_true`, `contact`, `loadcell_age`) of row k are taken from tick
 //! k + 1, as in `grf-train simulate` logs, and the last tick (whose interval was never
 //! measured) is not exported.
+//!
+//! Integrity: the log is read with every chunk CRC and every message checked
+//! ([`crate::mcaplog::read_log`]). A log with damage or gaps (a bad chunk, an unparseable
+//! message, records the loop dropped) is refused with each problem and where it is, unless
+//! `salvage` is asked for: then every intact chunk is exported and each gap listed. A row is
+//! only written when its next tick is there (its force comes from it), so no row ever takes its
+//! force from a tick after a gap. Ticks the real-time loop skipped (deadline misses) are not
+//! damage: the rows next to them are left out and counted. A log cut short by a killed run is
+//! exported up to its last complete chunk and said so.
 
 use std::io::Write;
 use std::path::Path;
@@ -46,12 +56,38 @@ pub enum ExportError {
         /// The file.
         path: String,
     },
+    /// The log is damaged or has gaps; `salvage` exports what is intact.
+    #[error(
+        "{path}: the log is damaged or has gaps ({} problem(s)): {}; pass --salvage to export the intact records and list each gap",
+        problems.len(),
+        list(problems)
+    )]
+    Damaged {
+        /// The log file.
+        path: String,
+        /// Each problem, with where it is.
+        problems: Vec<String>,
+    },
     /// Nothing to export.
     #[error("{path}: no running ticks to export (use --all for every tick)")]
     Empty {
         /// The log file.
         path: String,
     },
+}
+
+fn list(problems: &[String]) -> String {
+    const SHOWN: usize = 8;
+    let mut s = problems
+        .iter()
+        .take(SHOWN)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join("; ");
+    if problems.len() > SHOWN {
+        s.push_str(&format!("; ... and {} more", problems.len() - SHOWN));
+    }
+    s
 }
 
 /// What an export wrote.
@@ -68,6 +104,14 @@ pub struct ExportSummary {
     pub left_out: Vec<String>,
     /// True when a required column holds NaN (e.g. no load cell): strict readers refuse it.
     pub nonfinite_required: bool,
+    /// With `salvage`: each damaged or missing stretch of the log, with where it is (empty for
+    /// an intact log).
+    pub gaps: Vec<String>,
+    /// Rows left out because their next tick is missing (after a gap, or a tick the real-time
+    /// loop skipped).
+    pub rows_left_out: usize,
+    /// Ticks the real-time loop skipped (deadline misses), as stretches.
+    pub skipped: usize,
 }
 
 fn num(out: &mut String, v: f64) {
@@ -80,23 +124,41 @@ fn num(out: &mut String, v: f64) {
 }
 
 /// Export `log` to CSV `out`. `all` includes homing and stopping ticks (with `t` since the loop
-/// started); otherwise only running ticks with `t` on the trajectory.
+/// started); otherwise only running ticks with `t` on the trajectory. A damaged or gapped log
+/// is refused unless `salvage` (module docs).
 pub fn export_csv(
     log: &Path,
     out: &Path,
     all: bool,
     overwrite: bool,
+    salvage: bool,
 ) -> Result<ExportSummary, ExportError> {
     let ostr = out.display().to_string();
     if out.exists() && !overwrite {
         return Err(ExportError::Exists { path: ostr });
     }
     let contents = read_log(log)?;
-    // (this tick, next tick) pairs: the force columns come from the next tick (module docs).
+    let gaps: Vec<String> = contents.problems.iter().map(|p| p.to_string()).collect();
+    if !gaps.is_empty() && !salvage {
+        return Err(ExportError::Damaged {
+            path: log.display().to_string(),
+            problems: gaps,
+        });
+    }
+    // (this tick, next tick) pairs: the force columns come from the next tick (module docs);
+    // a row whose next tick is missing is left out.
+    let wanted = |w: &&[TickRecord]| all || w[0].mode == Mode::Running;
+    let rows_left_out = contents
+        .ticks
+        .windows(2)
+        .filter(wanted)
+        .filter(|w| w[1].tick != w[0].tick + 1)
+        .count();
     let ticks: Vec<(&TickRecord, &TickRecord)> = contents
         .ticks
         .windows(2)
-        .filter(|w| all || w[0].mode == Mode::Running)
+        .filter(wanted)
+        .filter(|w| w[1].tick == w[0].tick + 1)
         .map(|w| (&w[0], &w[1]))
         .collect();
     if ticks.is_empty() {
@@ -158,6 +220,10 @@ pub fn export_csv(
     optional.push(next("loadcell_age", |r| r.loadcell_age));
     optional.push(col("mode", |r| f64::from(r.mode as u8)));
     optional.push(col("faults", |r| f64::from(r.faults)));
+    optional.push(col("q1_d", |r| r.q_d[0]));
+    optional.push(col("q2_d", |r| r.q_d[1]));
+    optional.push(col("tau1_motor", |r| r.motor_torque[0]));
+    optional.push(col("tau2_motor", |r| r.motor_torque[1]));
     let mut left_out = Vec::new();
     for (name, f) in optional {
         if ticks.iter().any(|r| f(r).is_finite()) {
@@ -209,5 +275,8 @@ pub fn export_csv(
         columns,
         left_out,
         nonfinite_required,
+        gaps,
+        rows_left_out,
+        skipped: contents.skipped.len(),
     })
 }

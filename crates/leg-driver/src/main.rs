@@ -8,11 +8,18 @@ use leg_driver::app::{RunOptions, execute, prepare};
 use leg_driver::driver::ExitReason;
 use leg_driver::export::export_csv;
 
+/// Exit status of `run` when the run ended but its log is incomplete: records were dropped
+/// (the log queue was full) or the log could not be written (e.g. a full disk).
+const EXIT_LOG_INCOMPLETE: u8 = 3;
+
 #[derive(Parser)]
 #[command(
     name = "leg-driver",
     version,
-    about = "CAN motor driver and 1 kHz PD loop with the GRF estimator inside, for the 2-DoF leg (or its simulator)"
+    about = "CAN motor driver and 1 kHz PD loop with the GRF estimator inside, for the 2-DoF leg (or its simulator)",
+    after_help = "Exit status: 0 success; 1 error (bad configuration, failed start, a run stopped \
+on a fault, a damaged or gapped log refused by export); 2 bad command line; 3 `run` ended but \
+its log is incomplete (records dropped, or the log could not be written, e.g. a full disk)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -36,6 +43,10 @@ enum Cmd {
         /// Replace an existing output file.
         #[arg(long)]
         overwrite: bool,
+        /// Export the intact records of a damaged or gapped log and list each gap (without it
+        /// such a log is refused).
+        #[arg(long)]
+        salvage: bool,
     },
     /// Measure this machine's timer latency at the loop's period and real-time settings, with no
     /// loop work (a cyclictest-style baseline for `run`'s deadline misses).
@@ -59,8 +70,27 @@ enum Cmd {
     },
 }
 
+/// A run whose log is incomplete (exit status [`EXIT_LOG_INCOMPLETE`]).
+#[derive(Debug)]
+struct LogIncomplete(String);
+
+impl std::fmt::Display for LogIncomplete {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for LogIncomplete {}
+
 fn main() -> std::process::ExitCode {
-    grf_infer::report::exit_code("leg-driver", run())
+    let result = run();
+    if let Err(e) = &result
+        && let Some(li) = e.downcast_ref::<LogIncomplete>()
+    {
+        eprintln!("leg-driver: error: {li}");
+        return std::process::ExitCode::from(EXIT_LOG_INCOMPLETE);
+    }
+    grf_infer::report::exit_code("leg-driver", result)
 }
 
 fn run() -> anyhow::Result<()> {
@@ -78,19 +108,32 @@ fn run() -> anyhow::Result<()> {
                     if rt.mlocked { "yes" } else { "no" }
                 );
             }
-            if let Some(n) = outcome.written {
+            let mut incomplete = None;
+            if let Some(report) = &outcome.log {
                 let path = opts
                     .log
                     .as_ref()
                     .map(|p| p.display().to_string())
                     .unwrap_or_default();
-                println!("log: {n} tick records written to {path}");
+                let line = report.describe(&path);
+                println!("{line}");
+                if !report.is_complete() {
+                    incomplete = Some(line);
+                }
             }
             if let ExitReason::Fault(bits) = outcome.exit {
                 anyhow::bail!(
-                    "stopped on a fault: {}",
-                    leg_driver::record::fault::describe(bits)
+                    "stopped on a fault: {}{}",
+                    leg_driver::record::fault::describe(bits),
+                    if incomplete.is_some() {
+                        "; the log is incomplete too"
+                    } else {
+                        ""
+                    }
                 );
+            }
+            if let Some(line) = incomplete {
+                return Err(LogIncomplete(format!("the log is incomplete: {line}")).into());
             }
             Ok(())
         }
@@ -99,9 +142,13 @@ fn run() -> anyhow::Result<()> {
             csv,
             all,
             overwrite,
+            salvage,
         } => {
-            let s = export_csv(&log, &csv, all, overwrite)
+            let s = export_csv(&log, &csv, all, overwrite, salvage)
                 .with_context(|| format!("exporting {}", log.display()))?;
+            for g in &s.gaps {
+                println!("gap: {g}");
+            }
             println!(
                 "exported {} rows to {} ({} columns: {}){}",
                 s.rows,
@@ -116,6 +163,18 @@ fn run() -> anyhow::Result<()> {
             );
             if !s.left_out.is_empty() {
                 println!("left out (no value on any row): {}", s.left_out.join(","));
+            }
+            if !s.gaps.is_empty() {
+                println!(
+                    "salvaged: {} gap(s) listed above; {} row(s) next to gaps left out",
+                    s.gaps.len(),
+                    s.rows_left_out
+                );
+            } else if s.rows_left_out > 0 {
+                println!(
+                    "{} row(s) left out next to {} stretch(es) of ticks the real-time loop skipped (deadline misses)",
+                    s.rows_left_out, s.skipped
+                );
             }
             if s.nonfinite_required {
                 eprintln!(
