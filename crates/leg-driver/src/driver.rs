@@ -18,7 +18,7 @@ use crate::control::{
 use crate::estimators::EstimatorSet;
 use crate::latest::Latest;
 use crate::mcaplog::LogProducer;
-use crate::protocol::{DecodeError, MotorCommand, MotorProtocol, Special};
+use crate::protocol::{DecodeError, MotorCommand, MotorProtocol, PollReply, Special};
 use crate::record::{Mode, TickRecord, fault};
 use crate::rt::{now_ns, sleep_until_ns};
 use crate::signals;
@@ -98,6 +98,8 @@ struct MotorSlot {
     pending: bool,
     /// Consecutive ticks that ran with a command outstanding and no reply.
     silent_ticks: u64,
+    /// The last error-flag read (poll reply) reported an error: read again to confirm.
+    error_suspect: bool,
 }
 
 /// Loop statistics.
@@ -390,6 +392,10 @@ impl<B: CanBus> Driver<B> {
         else {
             return fault::WRONG_ID;
         };
+        // A reply to a poll request (RMD-X: fine angle, error flags) updates only what it holds.
+        if let Some(p) = self.protocols[i].decode_poll_reply(f) {
+            return self.apply_poll_reply(i, p, now, check_jump);
+        }
         let r = match self.protocols[i].decode_reply(f) {
             Ok(r) => r,
             Err(DecodeError::BadLength(_) | DecodeError::BadCommand(_)) => return fault::BAD_FRAME,
@@ -427,6 +433,43 @@ impl<B: CanBus> Driver<B> {
             bits |= fault::EXTRA_REPLY;
         }
         bits
+    }
+
+    /// Apply a poll reply of motor `i`; returns fault bits. Poll replies do not count as the
+    /// command's reply (watchdog, `replies`).
+    fn apply_poll_reply(
+        &mut self,
+        i: usize,
+        p: Result<PollReply, DecodeError>,
+        now: u64,
+        check_jump: bool,
+    ) -> u32 {
+        let vmax = self.limits.joints[i].velocity * 2.0 + 1.0;
+        let m = &mut self.motors[i];
+        match p {
+            Ok(PollReply::Angle(a)) => {
+                let dt = now.saturating_sub(m.last_reply_ns) as f64 * 1e-9 + self.period;
+                if check_jump && m.has_reply && (a - m.pos).abs() > vmax * 2.0 * dt + 0.02 {
+                    return fault::IMPLAUSIBLE;
+                }
+                m.pos = a;
+                0
+            }
+            // An error reported twice in a row is a fault; once, it is read again next tick.
+            Ok(PollReply::Errors(e)) if e != 0 => {
+                let confirmed = m.error_suspect;
+                m.error_suspect = true;
+                if confirmed { fault::MOTOR_FAULT } else { 0 }
+            }
+            Ok(PollReply::Errors(_)) => {
+                m.error_suspect = false;
+                0
+            }
+            Err(DecodeError::OutOfRange) => fault::IMPLAUSIBLE,
+            Err(DecodeError::Acknowledge(_)) => 0,
+            Err(DecodeError::UnknownId(_)) => fault::WRONG_ID,
+            Err(_) => fault::BAD_FRAME,
+        }
     }
 
     fn receive(&mut self, now: u64) -> u32 {
@@ -475,6 +518,20 @@ impl<B: CanBus> Driver<B> {
                 Ok(()) => self.expect_replies += 1,
                 Err(CanError::BusOff) => bits |= fault::BUS_OFF,
                 Err(_) => bits |= fault::SEND_FAILED,
+            }
+        }
+        // Poll requests after every command, so each motor answers its command first.
+        let mut polls = [CanFrame::default(); 2];
+        for i in 0..2 {
+            let m = &self.motors[i];
+            let n = self.protocols[i].poll_frames(m.id, self.tick, m.error_suspect, &mut polls);
+            for f in &polls[..n] {
+                match self.bus.send(f) {
+                    Ok(()) if self.motors[i].silent_ticks > self.timeout_ticks => {}
+                    Ok(()) => self.expect_replies += 1,
+                    Err(CanError::BusOff) => bits |= fault::BUS_OFF,
+                    Err(_) => bits |= fault::SEND_FAILED,
+                }
             }
         }
         bits

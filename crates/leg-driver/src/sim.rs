@@ -261,6 +261,15 @@ fn run_sim_motors(mut s: SimMotorsSetup, shared: &SimShared) {
             reply(&mut s, i, &out, shared, Some(sp));
             continue;
         }
+        // A read request (RMD-X 0x92 angle, 0x9A error flags): answered at once with the state
+        // the motor has now, as firmware does.
+        if let Some((_, poll)) = proto.decode_poll(&frame) {
+            let r = motor_state(&s, i, &out, shared);
+            if let Some(f) = s.protocols[i].encode_poll_reply(poll, &r) {
+                let _ = s.bus.send(&f);
+            }
+            continue;
+        }
         let Some((_, cmd)) = proto.decode_command(&frame) else {
             shared.bad_frames.fetch_add(1, Ordering::Relaxed);
             continue;
@@ -323,6 +332,25 @@ fn reply_all(s: &mut SimMotorsSetup, fresh: &mut [bool; 2], out: &SimOutput, sha
     }
 }
 
+/// What motor `i` reports in the plant state `out`.
+fn motor_state(s: &SimMotorsSetup, i: usize, out: &SimOutput, shared: &SimShared) -> MotorReply {
+    let mp = s.transmission.motor_angles(out.q);
+    let mv = s.transmission.motor_rates(out.dq);
+    let fault = if shared.inject_fault[i].load(Ordering::Relaxed) {
+        1
+    } else {
+        0
+    };
+    MotorReply {
+        motor_id: s.ids[i],
+        position: mp[i],
+        velocity: mv[i],
+        torque: s.motor_torque[i],
+        temperature: if fault != 0 { 40.0 } else { f64::NAN },
+        fault,
+    }
+}
+
 /// Answer a command (`special = None`) or a special request the way the protocol's motors do.
 fn reply(
     s: &mut SimMotorsSetup,
@@ -331,21 +359,7 @@ fn reply(
     shared: &SimShared,
     special: Option<Special>,
 ) {
-    let mp = s.transmission.motor_angles(out.q);
-    let mv = s.transmission.motor_rates(out.dq);
-    let fault = if shared.inject_fault[i].load(Ordering::Relaxed) {
-        1
-    } else {
-        0
-    };
-    let r = MotorReply {
-        motor_id: s.ids[i],
-        position: mp[i],
-        velocity: mv[i],
-        torque: s.motor_torque[i],
-        temperature: if fault != 0 { 40.0 } else { f64::NAN },
-        fault,
-    };
+    let r = motor_state(s, i, out, shared);
     let f = match special {
         Some(sp) => s.protocols[i].encode_special_reply(sp, &r),
         None => s.protocols[i].encode_reply(&r),

@@ -32,19 +32,25 @@ fn rmdx_run_on_free_joints_tracks_and_finishes_without_faults() {
         "every frame decoded"
     );
     assert!(running.iter().all(|r| r.replies == [1, 1]));
-    // The reply reports whole degrees: tracking is limited by that quantisation (17.5 mrad).
+    // The 0x92 angle (0.01 deg) replaces the reply's whole degrees (17.5 mrad).
     let worst = running
         .iter()
         .skip(200)
         .map(|r| (r.q[0] - r.q_d[0]).abs().max((r.q[1] - r.q_d[1]).abs()))
         .fold(0.0, f64::max);
-    assert!(worst < 0.06, "tracking error {worst}");
-    // Replied positions are whole degrees of the motor output.
-    let deg = std::f64::consts::PI / 180.0;
-    let motor_q = [running[300].q[0], running[300].q[0] + running[300].q[1]];
-    for m in motor_q {
-        assert!(((m / deg) - (m / deg).round()).abs() < 1e-6, "{m}");
+    assert!(worst < 0.05, "tracking error {worst}");
+    // Positions are multiples of 0.01 deg of the motor output, and not all whole degrees.
+    let lsb = 0.01 * std::f64::consts::PI / 180.0;
+    let mut fractional = 0;
+    for r in running.iter().skip(100) {
+        for m in [r.q[0], r.q[0] + r.q[1]] {
+            assert!(((m / lsb) - (m / lsb).round()).abs() < 1e-6, "{m}");
+            if ((m / lsb).round() as i64) % 100 != 0 {
+                fractional += 1;
+            }
+        }
     }
+    assert!(fractional > running.len(), "{fractional} fine angles");
     // The currents went through: the motors were driven (the simulated plant moved).
     assert!(running.iter().any(|r| r.motor_torque[0].abs() > 0.05));
     assert_eq!(recs.last().unwrap().mode, Mode::Off);
@@ -77,6 +83,33 @@ fn rmdx_run_on_the_leg_simulator_reaches_running_without_faults() {
     let mean = running.iter().map(|r| r.grf).sum::<f64>() / running.len() as f64;
     assert!(mean > 10.0, "mean grf {mean}");
     assert_eq!(sim.shared.bad_frames.load(Ordering::Relaxed), 0);
+    assert_eq!(recs.last().unwrap().mode, Mode::Off);
+}
+
+#[test]
+fn rmdx_error_flags_read_with_0x9a_latch_a_motor_fault() {
+    let (mut d, sim, mut rx) = free_driver(rmdx_config(), 5.0);
+    assert!(d.run_ticks(400).is_none());
+    let recs = drain(&mut rx);
+    assert!(recs.iter().all(|r| r.faults & fault::MOTOR_FAULT == 0));
+    // The knee motor reports an error flag from now on (in its 0x9A reply only).
+    sim.shared.inject_fault[1].store(true, Ordering::Relaxed);
+    let exit = d.run();
+    assert!(
+        matches!(exit, ExitReason::Fault(b) if b & fault::MOTOR_FAULT != 0),
+        "{exit:?}"
+    );
+    let recs = drain(&mut rx);
+    let first = recs
+        .iter()
+        .position(|r| r.faults & fault::MOTOR_FAULT != 0)
+        .expect("motor fault recorded");
+    // Read every ERROR_POLL_TICKS ticks and confirmed by a second read on the next tick.
+    assert!(
+        first as u64 <= leg_driver::protocol::rmdx::ERROR_POLL_TICKS + 3,
+        "{first}"
+    );
+    assert_eq!(recs[first].mode, Mode::Damping);
     assert_eq!(recs.last().unwrap().mode, Mode::Off);
 }
 
@@ -124,8 +157,11 @@ fn rmdx_stop_request_damps_on_the_host() {
 
 #[test]
 fn binary_runs_the_rmdx_config_fast() {
-    let dir = std::env::temp_dir().join(format!("leg-driver-rmdx-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("leg-driver-rmdx-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path().to_path_buf();
     let cfg = dir.join("rmdx.toml");
     std::fs::write(&cfg, rmdx_text()).unwrap();
     let log = dir.join("rmdx.mcap");
@@ -162,7 +198,6 @@ fn binary_runs_the_rmdx_config_fast() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(stderr.contains("motors.control"), "{stderr}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -207,6 +207,25 @@ pub enum DecodeError {
     Acknowledge(u8),
 }
 
+/// What a poll reply (an answer to a [`MotorProtocol::poll_frames`] request) carries: state the
+/// command's reply lacks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PollReply {
+    /// A finer output-shaft angle than the command reply's, rad.
+    Angle(f64),
+    /// The motor's error flags (0 = none; the protocol's own bit meanings).
+    Errors(u16),
+}
+
+/// A request a protocol sends next to its command (see [`MotorProtocol::poll_frames`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Poll {
+    /// Read the fine angle.
+    Angle,
+    /// Read the error flags.
+    Errors,
+}
+
 /// Special frames every protocol has in some form.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Special {
@@ -255,6 +274,31 @@ pub trait MotorProtocol: Send {
     fn motor_side_gains(&self) -> bool;
     /// The motor's value ranges.
     fn ranges(&self) -> &MotorRanges;
+    /// Requests to send to motor `id` on tick `tick` after every motor's command, for state the
+    /// command's reply lacks (RMD-X: the 0.01 deg angle, the error flags, these also whenever
+    /// `errors_now`, to confirm a reported error); written into `out`, returns how many.
+    /// Default: none.
+    fn poll_frames(&self, id: u8, tick: u64, errors_now: bool, out: &mut [CanFrame; 2]) -> usize {
+        let _ = (id, tick, errors_now, out);
+        0
+    }
+    /// Decode a reply to a poll request: `None` when `frame` is not one (then it is a command
+    /// reply for [`MotorProtocol::decode_reply`]), `Some(Err)` when it is one but malformed.
+    fn decode_poll_reply(&self, frame: &CanFrame) -> Option<Result<PollReply, DecodeError>> {
+        let _ = frame;
+        None
+    }
+    /// The poll request `frame` carries (for the simulated motor), if any.
+    fn decode_poll(&self, frame: &CanFrame) -> Option<(u8, Poll)> {
+        let _ = frame;
+        None
+    }
+    /// What a motor in state `reply` answers to `poll` (for the simulated motor); `None` when
+    /// the protocol has no such request.
+    fn encode_poll_reply(&self, poll: Poll, reply: &MotorReply) -> Option<CanFrame> {
+        let _ = (poll, reply);
+        None
+    }
 }
 
 /// The protocols the driver knows, by configuration name.

@@ -40,11 +40,24 @@
 //!   [`DecodeError::Acknowledge`]; anything else is rejected. Angle and speed are converted to
 //!   rad and rad/s (output side), the current to output torque; a decoded angle or speed
 //!   outside the model's range is [`DecodeError::OutOfRange`], the torque is clamped to the
-//!   range (it is only logged). The reply has no fault code (errors are read with `0x9A`,
-//!   which this module does not poll): `fault` is always 0.
+//!   range (it is only logged). The reply has no fault code: `fault` is always 0 (the error
+//!   flags come with `0x9A`, below).
 //! - Resolution: the `0xA1` reply reports the angle in whole degrees (17.5 mrad) and the speed
-//!   in whole deg/s. A finer angle needs `0x92` (multi-turn angle, int32, 0.01 deg/LSB), a
-//!   second request per tick; not done here.
+//!   in whole deg/s. So after every motor's command the driver also sends, through
+//!   [`MotorProtocol::poll_frames`], `0x92` (read multi-turn angle; reply
+//!   `[92 00 00 00 a0 a1 a2 a3]`, output-shaft angle int32 in 0.01 deg/LSB, e.g.
+//!   `A0 8C 00 00` = 36000 = 360 deg) to each motor every tick, and `0x9A` (read motor status 1
+//!   and error flags; reply `[9A temp 00 brake v_lo v_hi e_lo e_hi]`: temperature int8 1 degC,
+//!   brake-release state, supply voltage uint16 0.1 V, error flags uint16) to each motor every
+//!   [`ERROR_POLL_TICKS`] ticks, staggered by motor id. The motor answers each request in the
+//!   order received, so the `0x92` reply follows the `0xA1` reply and its angle replaces the
+//!   whole-degree one (a lost `0x92` reply leaves that tick with the coarse angle). An error
+//!   flag set is read again on the next tick; set in both reads it is a motor fault
+//!   ([`ERROR_FLAGS`] names the bits), so one damaged reply does not stop the robot.
+//! - Bus time: two motors with `0xA1` and `0x92` are 8 frames per tick, about 0.9 to 1.1 ms of
+//!   a 1 Mbit/s bus (111 to 135 bits per 8-byte frame with stuffing). At a 1 ms period that is
+//!   more than the bus has: on a real bus run this protocol at `realtime.period = "2 ms"` or put
+//!   the motors on two CAN interfaces. The simulated bus has no bit timing.
 //!
 //! # Sources (checked against public documents; the code is written from the layout, not copied)
 //!
@@ -100,7 +113,8 @@
 //!   gear ratio is 1 for these actuators, as for MIT-protocol ones.
 
 use super::{
-    DecodeError, MotorCommand, MotorMismatch, MotorProtocol, MotorRanges, MotorReply, Special,
+    DecodeError, MotorCommand, MotorMismatch, MotorProtocol, MotorRanges, MotorReply, Poll,
+    PollReply, Special,
 };
 use crate::can::CanFrame;
 
@@ -127,6 +141,32 @@ pub const CMD_SYSTEM_RESET: u8 = 0x76;
 pub const CMD_BRAKE_RELEASE: u8 = 0x77;
 /// Brake lock.
 pub const CMD_BRAKE_LOCK: u8 = 0x78;
+/// Read multi-turn angle (int32, 0.01 deg/LSB, output shaft).
+pub const CMD_READ_ANGLE: u8 = 0x92;
+/// Read motor status 1 and error flags.
+pub const CMD_STATUS_1: u8 = 0x9A;
+
+/// Ticks between two error-flag reads (`0x9A`) of one motor.
+pub const ERROR_POLL_TICKS: u64 = 100;
+/// Angle of one LSB of the `0x92` reply, deg.
+pub const FINE_DEG_PER_LSB: f64 = 0.01;
+/// Supply voltage the simulated motors report in their `0x9A` reply, V.
+pub const SIM_SUPPLY_VOLTS: f64 = 48.0;
+/// Error flag the simulated motors report for an injected fault (motor stall).
+pub const SIM_FAULT_FLAG: u16 = 0x0002;
+
+/// The `0x9A` error flags (bit, meaning), protocol V4.2 section 2.14.
+pub const ERROR_FLAGS: [(u16, &str); 9] = [
+    (0x0002, "motor stall"),
+    (0x0004, "low voltage"),
+    (0x0008, "over voltage"),
+    (0x0010, "over current"),
+    (0x0040, "power overrun"),
+    (0x0080, "calibration parameter writing error"),
+    (0x0100, "speeding"),
+    (0x1000, "motor over temperature"),
+    (0x2000, "encoder calibration error"),
+];
 
 /// Current per LSB of the `iq` fields, A.
 pub const AMPS_PER_LSB: f64 = 0.01;
@@ -422,6 +462,99 @@ impl MotorProtocol for RmdxProtocol {
     fn ranges(&self) -> &MotorRanges {
         &self.ranges
     }
+
+    fn poll_frames(&self, id: u8, tick: u64, errors_now: bool, out: &mut [CanFrame; 2]) -> usize {
+        let base = COMMAND_ID_BASE + u32::from(id);
+        out[0] = CanFrame::new(base, &[CMD_READ_ANGLE, 0, 0, 0, 0, 0, 0, 0]);
+        if errors_now || (tick + u64::from(id)).is_multiple_of(ERROR_POLL_TICKS) {
+            out[1] = CanFrame::new(base, &[CMD_STATUS_1, 0, 0, 0, 0, 0, 0, 0]);
+            2
+        } else {
+            1
+        }
+    }
+
+    fn decode_poll_reply(&self, frame: &CanFrame) -> Option<Result<PollReply, DecodeError>> {
+        in_id_range(frame, REPLY_ID_BASE)?;
+        let cmd = *frame.data.first()?;
+        if frame.len == 0 || !matches!(cmd, CMD_READ_ANGLE | CMD_STATUS_1) {
+            return None;
+        }
+        if frame.len != 8 {
+            return Some(Err(DecodeError::BadLength(frame.len)));
+        }
+        let d = &frame.data;
+        Some(match cmd {
+            CMD_READ_ANGLE => {
+                // DATA[1..4] are NULL in the document: anything else is a damaged frame.
+                if d[1..4] != [0, 0, 0] {
+                    return Some(Err(DecodeError::OutOfRange));
+                }
+                let lsb = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
+                let angle = f64::from(lsb) * FINE_DEG_PER_LSB * DEG;
+                if (self.ranges.p_min..=self.ranges.p_max).contains(&angle) {
+                    Ok(PollReply::Angle(angle))
+                } else {
+                    Err(DecodeError::OutOfRange)
+                }
+            }
+            _ => Ok(PollReply::Errors(u16::from_le_bytes([d[6], d[7]]))),
+        })
+    }
+
+    fn decode_poll(&self, frame: &CanFrame) -> Option<(u8, Poll)> {
+        let id = in_id_range(frame, COMMAND_ID_BASE)?;
+        if frame.len != 8 {
+            return None;
+        }
+        match frame.data[0] {
+            CMD_READ_ANGLE => Some((id, Poll::Angle)),
+            CMD_STATUS_1 => Some((id, Poll::Errors)),
+            _ => None,
+        }
+    }
+
+    fn encode_poll_reply(&self, poll: Poll, reply: &MotorReply) -> Option<CanFrame> {
+        let id = REPLY_ID_BASE + u32::from(reply.motor_id);
+        Some(match poll {
+            Poll::Angle => {
+                let lsb = reply.position / DEG / FINE_DEG_PER_LSB;
+                let lsb = if lsb.is_nan() {
+                    0
+                } else {
+                    lsb.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+                };
+                let [a0, a1, a2, a3] = lsb.to_le_bytes();
+                CanFrame::new(id, &[CMD_READ_ANGLE, 0, 0, 0, a0, a1, a2, a3])
+            }
+            Poll::Errors => {
+                let temp = if reply.temperature.is_finite() {
+                    reply.temperature.round().clamp(-128.0, 127.0) as i8
+                } else {
+                    0
+                };
+                let [v0, v1] = ((SIM_SUPPLY_VOLTS * 10.0).round() as u16).to_le_bytes();
+                let flags = if reply.fault != 0 { SIM_FAULT_FLAG } else { 0 };
+                let [e0, e1] = flags.to_le_bytes();
+                // Brake-release state 0: motors without a holding brake.
+                CanFrame::new(id, &[CMD_STATUS_1, temp as u8, 0, 0, v0, v1, e0, e1])
+            }
+        })
+    }
+}
+
+/// The names of the `0x9A` error flags set in `flags`, comma-separated (unknown bits as hex).
+pub fn describe_errors(flags: u16) -> String {
+    let mut names: Vec<String> = ERROR_FLAGS
+        .iter()
+        .filter(|(b, _)| flags & b != 0)
+        .map(|(_, n)| (*n).to_string())
+        .collect();
+    let known: u16 = ERROR_FLAGS.iter().map(|(b, _)| b).fold(0, |a, b| a | b);
+    if flags & !known != 0 {
+        names.push(format!("unknown {:#06x}", flags & !known));
+    }
+    names.join(", ")
 }
 
 #[cfg(test)]
@@ -721,6 +854,122 @@ mod tests {
         assert_eq!(
             p.decode_reply(&zero_reply),
             Err(DecodeError::Acknowledge(0x64))
+        );
+    }
+
+    #[test]
+    fn golden_angle_and_error_replies_from_the_document() {
+        let p = x10();
+        // Section 2.12.4: 0x92 reply 0x00008CA0 = 36000 x 0.01 deg = 360 deg.
+        let f = CanFrame::new(0x241, &[0x92, 0, 0, 0, 0xA0, 0x8C, 0, 0]);
+        assert_eq!(p.reply_source(&f), Some(1));
+        match p.decode_poll_reply(&f) {
+            Some(Ok(PollReply::Angle(a))) => {
+                assert!((a - 2.0 * std::f64::consts::PI).abs() < 1e-12)
+            }
+            other => panic!("{other:?}"),
+        }
+        // Negative angles are int32: -0.01 deg.
+        let f = CanFrame::new(0x241, &[0x92, 0, 0, 0, 0xFF, 0xFF, 0xFF, 0xFF]);
+        assert_eq!(
+            p.decode_poll_reply(&f),
+            Some(Ok(PollReply::Angle(-0.01 * DEG)))
+        );
+        // Section 2.14.4: 0x9A reply, 50 degC, brake released, 48.5 V, error 0x0004 (low voltage).
+        let f = CanFrame::new(0x241, &[0x9A, 0x32, 0x00, 0x01, 0xE5, 0x01, 0x04, 0x00]);
+        assert_eq!(p.decode_poll_reply(&f), Some(Ok(PollReply::Errors(0x0004))));
+        assert_eq!(
+            describe_errors(0x0016),
+            "motor stall, low voltage, over current"
+        );
+        assert_eq!(describe_errors(0x8000), "unknown 0x8000");
+        // Command replies are not poll replies; short or damaged poll replies are errors.
+        let a1 = CanFrame::new(0x241, &[0xA1, 0x32, 0x64, 0x00, 0xF4, 0x01, 0x2D, 0x00]);
+        assert_eq!(p.decode_poll_reply(&a1), None);
+        let short = CanFrame::new(0x241, &[0x92, 0, 0, 0, 0xA0]);
+        assert_eq!(
+            p.decode_poll_reply(&short),
+            Some(Err(DecodeError::BadLength(5)))
+        );
+        let dirty = CanFrame::new(0x241, &[0x92, 0, 0x40, 0, 0xA0, 0x8C, 0, 0]);
+        assert_eq!(
+            p.decode_poll_reply(&dirty),
+            Some(Err(DecodeError::OutOfRange))
+        );
+        // An angle beyond the model's range is refused.
+        let far = CanFrame::new(0x241, &[0x92, 0, 0, 0, 0xFF, 0xFF, 0xFF, 0x7F]);
+        assert_eq!(
+            p.decode_poll_reply(&far),
+            Some(Err(DecodeError::OutOfRange))
+        );
+        // The 0x92 and 0x9A replies are never taken as state by decode_reply.
+        assert!(
+            p.decode_reply(&CanFrame::new(0x241, &[0x92, 0, 0, 0, 0, 0, 0, 0]))
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn polls_every_tick_for_the_angle_and_staggered_for_the_errors() {
+        let p = x10();
+        let mut out = [CanFrame::default(); 2];
+        let mut error_ticks = Vec::new();
+        for tick in 0..300 {
+            let n = p.poll_frames(3, tick, false, &mut out);
+            assert!(n >= 1);
+            assert_eq!(
+                (out[0].id, out[0].data),
+                (0x143, [0x92, 0, 0, 0, 0, 0, 0, 0])
+            );
+            assert_eq!(p.decode_poll(&out[0]), Some((3, Poll::Angle)));
+            if n == 2 {
+                assert_eq!(out[1].data, [0x9A, 0, 0, 0, 0, 0, 0, 0]);
+                assert_eq!(p.decode_poll(&out[1]), Some((3, Poll::Errors)));
+                error_ticks.push(tick);
+            }
+            // Requests are neither commands nor specials.
+            assert_eq!(p.decode_command(&out[0]), None);
+            assert_eq!(p.decode_special(&out[0]), None);
+        }
+        assert_eq!(error_ticks, vec![97, 197, 297]);
+        // Another motor is polled for errors on other ticks.
+        let mut other = Vec::new();
+        for tick in 0..300 {
+            if p.poll_frames(4, tick, false, &mut out) == 2 {
+                other.push(tick);
+            }
+        }
+        assert_eq!(other, vec![96, 196, 296]);
+        // A confirmation read is sent when asked for.
+        assert_eq!(p.poll_frames(4, 1, true, &mut out), 2);
+        assert_eq!(out[1].data[0], 0x9A);
+    }
+
+    #[test]
+    fn simulated_poll_replies_round_trip_at_the_documented_resolution() {
+        let p = x10();
+        let state = MotorReply {
+            motor_id: 2,
+            position: 1.234_567,
+            velocity: 0.0,
+            torque: 0.0,
+            temperature: 41.0,
+            fault: 0,
+        };
+        let f = p.encode_poll_reply(Poll::Angle, &state).unwrap();
+        assert_eq!((f.id, f.len, f.data[0]), (0x242, 8, 0x92));
+        let Some(Ok(PollReply::Angle(a))) = p.decode_poll_reply(&f) else {
+            panic!()
+        };
+        assert!((a - state.position).abs() <= 0.005 * DEG + 1e-12);
+        let f = p.encode_poll_reply(Poll::Errors, &state).unwrap();
+        assert_eq!(f.data, [0x9A, 41, 0, 0, 0xE0, 0x01, 0, 0]);
+        assert_eq!(p.decode_poll_reply(&f), Some(Ok(PollReply::Errors(0))));
+        let faulty = MotorReply { fault: 1, ..state };
+        let f = p.encode_poll_reply(Poll::Errors, &faulty).unwrap();
+        assert_eq!(
+            p.decode_poll_reply(&f),
+            Some(Ok(PollReply::Errors(SIM_FAULT_FLAG)))
         );
     }
 
