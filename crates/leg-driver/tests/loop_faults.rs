@@ -62,10 +62,21 @@ fn silent_motor_trips_the_watchdog_then_damping_then_off() {
 fn dropped_delayed_duplicated_and_corrupted_frames_are_survived_and_logged() {
     let (mut d, sim, mut rx) = free_driver(sim_config(""), 2.0);
     inject_frame_faults(&sim.control, true);
+    // Delayed replies, shorter than the watchdog: 2 % held back by 1.5 ms.
+    sim.control.b_to_a.delay_us.store(1500, Ordering::Relaxed);
+    Faults::set(&sim.control.b_to_a.delay_ppm, 0.02);
     let exit = d.run();
     let recs = drain(&mut rx);
     // Occasional single losses never reach the 5 ms watchdog: the run finishes.
     assert_eq!(exit, ExitReason::Finished, "{:?}", d.stats().report());
+    let c = &sim.control.b_to_a;
+    for (what, n) in [
+        ("delayed", &c.delayed),
+        ("duplicated", &c.duplicated),
+        ("corrupted", &c.corrupted),
+    ] {
+        assert!(n.load(Ordering::Relaxed) > 10, "{what} injected");
+    }
     let any = |bit: u32| recs.iter().any(|r| r.faults & bit != 0);
     assert!(any(fault::EXTRA_REPLY), "duplicates recorded");
     assert!(any(fault::WRONG_ID), "wrong ids recorded");

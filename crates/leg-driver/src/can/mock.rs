@@ -21,6 +21,9 @@ pub struct Faults {
     pub duplicate_ppm: AtomicU32,
     /// Frames with one payload bit flipped, ppm.
     pub corrupt_ppm: AtomicU32,
+    /// Which payload bits a corruption may flip: bit `8 k + b` is bit `b` (LSB 0) of payload
+    /// byte `k`; 0 means any bit of the frame's payload.
+    pub corrupt_bits: AtomicU64,
     /// Frames whose payload is cut to a random shorter length, ppm.
     pub truncate_ppm: AtomicU32,
     /// Frames delivered with a different identifier, ppm.
@@ -39,6 +42,20 @@ pub struct Faults {
     pub dropped: AtomicU64,
     /// Frames altered so far (duplicated, corrupted, truncated, re-addressed or delayed).
     pub altered: AtomicU64,
+    /// Frames corrupted so far (one bit flipped).
+    pub corrupted: AtomicU64,
+    /// Frames delayed so far.
+    pub delayed: AtomicU64,
+    /// Frames duplicated so far.
+    pub duplicated: AtomicU64,
+}
+
+/// Index of the `k`-th set bit of `mask` (`k < mask.count_ones()`).
+fn nth_set_bit(mut mask: u64, k: u32) -> u32 {
+    for _ in 0..k {
+        mask &= mask - 1;
+    }
+    mask.trailing_zeros()
 }
 
 impl Faults {
@@ -189,9 +206,18 @@ impl CanBus for MockBus {
         let mut deliver_at_ns = 0;
         let mut altered = false;
         if self.hit(&f.corrupt_ppm) && out.len > 0 {
-            let bit = self.next_u32() % (u32::from(out.len) * 8);
-            out.data[(bit / 8) as usize] ^= 1 << (bit % 8);
-            altered = true;
+            let n = u32::from(out.len) * 8;
+            let in_frame = if n >= 64 { u64::MAX } else { (1u64 << n) - 1 };
+            let mask = match f.corrupt_bits.load(Ordering::Relaxed) {
+                0 => in_frame,
+                m => m & in_frame,
+            };
+            if mask != 0 {
+                let bit = nth_set_bit(mask, self.next_u32() % mask.count_ones());
+                out.data[(bit / 8) as usize] ^= 1 << (bit % 8);
+                f.corrupted.fetch_add(1, Ordering::Relaxed);
+                altered = true;
+            }
         }
         if self.hit(&f.truncate_ppm) && out.len > 0 {
             let len = (self.next_u32() % u32::from(out.len)) as u8;
@@ -210,9 +236,13 @@ impl CanBus for MockBus {
         }
         if self.hit(&f.delay_ppm) {
             deliver_at_ns = now_ns() + u64::from(f.delay_us.load(Ordering::Relaxed)) * 1000;
+            f.delayed.fetch_add(1, Ordering::Relaxed);
             altered = true;
         }
         let duplicate = self.hit(&f.duplicate_ppm);
+        if duplicate {
+            f.duplicated.fetch_add(1, Ordering::Relaxed);
+        }
         if altered || duplicate {
             f.altered.fetch_add(1, Ordering::Relaxed);
         }
@@ -326,6 +356,22 @@ mod tests {
         a.send(&CanFrame::new(1, &[0, 0, 0, 0])).unwrap();
         let f = b.recv_timeout(Duration::ZERO).unwrap().unwrap();
         assert_eq!(f.payload().iter().map(|x| x.count_ones()).sum::<u32>(), 1);
+        // Only the bits asked for: bit 7 of byte 2.
+        c.a_to_b.corrupt_bits.store(1 << 23, Ordering::Relaxed);
+        for _ in 0..20 {
+            a.send(&CanFrame::new(1, &[0, 0, 0, 0])).unwrap();
+            let f = b.recv_timeout(Duration::ZERO).unwrap().unwrap();
+            assert_eq!(f.payload(), &[0, 0, 0x80, 0]);
+        }
+        // A mask outside a short frame flips nothing.
+        c.a_to_b.corrupt_bits.store(1 << 63, Ordering::Relaxed);
+        a.send(&CanFrame::new(1, &[0, 0])).unwrap();
+        assert_eq!(
+            b.recv_timeout(Duration::ZERO).unwrap().unwrap().payload(),
+            &[0, 0]
+        );
+        c.a_to_b.corrupt_bits.store(0, Ordering::Relaxed);
+        assert_eq!(c.a_to_b.corrupted.load(Ordering::Relaxed), 21);
         Faults::set(&c.a_to_b.corrupt_ppm, 0.0);
 
         Faults::set(&c.a_to_b.delay_ppm, 1.0);
@@ -333,6 +379,7 @@ mod tests {
         a.send(&CanFrame::new(1, &[5])).unwrap();
         assert!(b.recv_timeout(Duration::ZERO).unwrap().is_none());
         assert!(b.recv_timeout(Duration::from_millis(50)).unwrap().is_some());
+        assert_eq!(c.a_to_b.delayed.load(Ordering::Relaxed), 1);
         Faults::set(&c.a_to_b.delay_ppm, 0.0);
 
         c.a_to_b.inject_error_frames(1);
