@@ -8,7 +8,7 @@
 //! Modules: [`can`] (bus trait, SocketCAN, mock with fault injection), [`protocol`] (motor
 //! protocols), [`transmission`], [`loadcell`], [`config`], [`control`] (PD and limits),
 //! [`driver`] (the loop), [`sim`] (simulated motors), [`mcaplog`] (logging and reading),
-//! [`export`] (measured-log CSV), [`estimators`], [`rt`] (timing, real-time setup).
+//! [`export`] (measured-log CSV), [`emulate`] (simulated motors on a real CAN interface), [`estimators`], [`rt`] (timing, real-time setup).
 
 #![warn(missing_docs)]
 
@@ -17,6 +17,7 @@ pub mod can;
 pub mod config;
 pub mod control;
 pub mod driver;
+pub mod emulate;
 pub mod estimators;
 pub mod export;
 pub mod latency;

@@ -62,6 +62,18 @@ enum Cmd {
         #[arg(long)]
         no_realtime: bool,
     },
+    /// Answer on a real CAN interface as the configured motors would, with the simulator behind
+    /// them, until Ctrl-C: run `leg-driver run --config C` (with `can.interface` set to the
+    /// same interface) against it, over real sockets, before connecting motors.
+    Emulate {
+        /// The CAN interface (e.g. `vcan0`: `ip link add dev vcan0 type vcan; ip link set vcan0 up`).
+        #[arg(long)]
+        can: String,
+        /// Driver configuration (motors, ids, robot); the built-in simulator configuration
+        /// when absent.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Check a configuration file and print what it resolves to.
     Check {
         /// Driver configuration.
@@ -202,6 +214,26 @@ fn run() -> anyhow::Result<()> {
                 eprintln!("leg-driver: {}", rt.warning);
             }
             println!("{}", r.report());
+            Ok(())
+        }
+        Cmd::Emulate { can, config } => {
+            leg_driver::signals::install();
+            let c = match config {
+                Some(p) => leg_driver::config::Config::load(&p)?,
+                None => leg_driver::config::Config::builtin_sim()?,
+            };
+            eprintln!(
+                "leg-driver: emulating motors hip (id {}) and knee (id {}) on {can} ({}); Ctrl-C stops",
+                c.file.motors.hip.id,
+                c.file.motors.knee.id,
+                c.file.motors.protocol.name()
+            );
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            let s = leg_driver::emulate::emulate(&c, &can, &stop)?;
+            println!(
+                "emulated: {} frames to the motors, {} replies to the bus, {} other frames ignored, {} plant steps",
+                s.to_motors, s.to_bus, s.ignored, s.steps
+            );
             Ok(())
         }
         Cmd::Check { config } => {

@@ -160,3 +160,57 @@ fn sigterm_stops_safely_and_kill9_leaves_a_readable_file() {
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("cut short"));
 }
+
+#[test]
+fn emulate_answers_a_run_over_a_vcan_interface() {
+    // Needs a virtual CAN interface named vcan0 (`ip link add dev vcan0 type vcan`, `ip link
+    // set vcan0 up`); kernels without the vcan module cannot have one.
+    if !std::path::Path::new("/sys/class/net/vcan0").exists() {
+        eprintln!("skipped: no vcan0 interface (needs the vcan kernel module, absent here)");
+        return;
+    }
+    let dir = scratch();
+    let cfg = dir.path().join("vcan.toml");
+    let text =
+        leg_driver::config::SIM_CONFIG.replace("interface = \"mock\"", "interface = \"vcan0\"");
+    std::fs::write(&cfg, text).unwrap();
+    let mut emu = bin()
+        .args(["emulate", "--can", "vcan0", "--config"])
+        .arg(&cfg)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let log = dir.path().join("vcan.mcap");
+    let out = bin()
+        .args(["run", "--duration", "1", "--no-realtime", "--config"])
+        .arg(&cfg)
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    // SAFETY: signalling our own child.
+    unsafe {
+        libc::kill(emu.id() as i32, libc::SIGINT);
+    }
+    let _ = emu.wait();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let c = read_log(&log).unwrap();
+    assert!(c.ticks.iter().filter(|r| r.mode == Mode::Running).count() >= 900);
+}
+
+#[test]
+fn emulate_names_an_interface_that_does_not_exist() {
+    let out = bin()
+        .args(["emulate", "--can", "nosuchcan9"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("nosuchcan9"), "{e}");
+}
