@@ -559,3 +559,62 @@ fn start_log_refuses_an_existing_file() {
     assert!(start_log(&p, 1024, 4096, true, BTreeMap::new(), false).is_err());
     assert_eq!(std::fs::read(&p).unwrap(), b"keep");
 }
+
+#[test]
+fn a_run_whose_disk_fills_up_ends_safely_and_reports_an_incomplete_log() {
+    use leg_driver::app::{Prepared, RunOptions, TrajectoryKind, execute, prepare_sim_with};
+    let cfg = leg_driver::config::Config::builtin_sim().unwrap();
+    let opts = RunOptions {
+        config: None,
+        sim: true,
+        fast: true,
+        trajectory: TrajectoryKind::Sine,
+        duration: 1.0,
+        log: None,
+        overwrite: false,
+        model: None,
+        effects: vec![],
+        no_realtime: true,
+        observers: vec![],
+    };
+    let sink = GateSink::new(Some(60_000));
+    let (mut p, w) = start_log_to(
+        sink.clone(),
+        "full.mcap",
+        4096,
+        4096,
+        false,
+        BTreeMap::new(),
+    )
+    .unwrap();
+    p.wait_when_full = true;
+    let h0 = cfg.file.trajectory.h0.get();
+    let q = leg_model::kinematics::inverse(&cfg.robot, h0).unwrap();
+    let plant = leg_driver::sim::FreeJoints::new(q, cfg.period);
+    let (driver, sim) = prepare_sim_with(
+        cfg,
+        &opts,
+        Box::new(plant),
+        leg_driver::estimators::EstimatorSet::empty(),
+        Some(p),
+    )
+    .unwrap();
+    let prepared = Prepared {
+        driver,
+        log_writer: Some(w),
+        notes: vec![],
+        sim: Some(sim),
+        loadcell: None,
+        realtime_priority: None,
+    };
+    let outcome = execute(prepared, &mut |_| {}).expect("the run itself ends normally");
+    assert_eq!(outcome.exit, leg_driver::driver::ExitReason::Finished);
+    assert_eq!(outcome.stats.final_mode, Some(Mode::Off));
+    let log = outcome.log.expect("logged");
+    assert!(!log.is_complete());
+    assert!(
+        matches!(log.error, Some(LogError::DiskFull { .. })),
+        "{log:?}"
+    );
+    assert!(log.describe("full.mcap").contains("disk is full"));
+}
