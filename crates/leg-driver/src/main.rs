@@ -10,11 +10,18 @@ use leg_driver::driver::ExitReason;
 use leg_driver::export::export_csv;
 use leg_driver::record::Mode;
 
+/// Exit status of `run` when the run ended but its log is incomplete: records were dropped
+/// (the log queue was full) or the log could not be written (e.g. a full disk).
+const EXIT_LOG_INCOMPLETE: u8 = 3;
+
 #[derive(Parser)]
 #[command(
     name = "leg-driver",
     version,
-    about = "CAN motor driver and 1 kHz PD loop with the GRF estimator inside, for the 2-DoF leg (or its simulator)"
+    about = "CAN motor driver and 1 kHz PD loop with the GRF estimator inside, for the 2-DoF leg (or its simulator)",
+    after_help = "Exit status: 0 success; 1 error (bad configuration, failed start, a run stopped \
+on a fault, a damaged or gapped log refused by export); 2 bad command line; 3 `run` ended but \
+its log is incomplete (records dropped, or the log could not be written, e.g. a full disk)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -41,6 +48,10 @@ enum Cmd {
         /// Replace an existing output file.
         #[arg(long)]
         overwrite: bool,
+        /// Export the intact records of a damaged or gapped log and list each gap (without it
+        /// such a log is refused).
+        #[arg(long)]
+        salvage: bool,
     },
     /// Measure this machine's timer latency at the loop's period and real-time settings, with no
     /// loop work (a cyclictest-style baseline for `run`'s deadline misses).
@@ -56,6 +67,18 @@ enum Cmd {
         #[arg(long)]
         no_realtime: bool,
     },
+    /// Answer on a real CAN interface as the configured motors would, with the simulator behind
+    /// them, until Ctrl-C: run `leg-driver run --config C` (with `can.interface` set to the
+    /// same interface) against it, over real sockets, before connecting motors.
+    Emulate {
+        /// The CAN interface (e.g. `vcan0`: `ip link add dev vcan0 type vcan; ip link set vcan0 up`).
+        #[arg(long)]
+        can: String,
+        /// Driver configuration (motors, ids, robot); the built-in simulator configuration
+        /// when absent.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Check a configuration file and print what it resolves to.
     Check {
         /// Driver configuration.
@@ -64,8 +87,27 @@ enum Cmd {
     },
 }
 
+/// A run whose log is incomplete (exit status [`EXIT_LOG_INCOMPLETE`]).
+#[derive(Debug)]
+struct LogIncomplete(String);
+
+impl std::fmt::Display for LogIncomplete {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for LogIncomplete {}
+
 fn main() -> std::process::ExitCode {
-    grf_infer::report::exit_code("leg-driver", run())
+    let result = run();
+    if let Err(e) = &result
+        && let Some(li) = e.downcast_ref::<LogIncomplete>()
+    {
+        eprintln!("leg-driver: error: {li}");
+        return std::process::ExitCode::from(EXIT_LOG_INCOMPLETE);
+    }
+    grf_infer::report::exit_code("leg-driver", result)
 }
 
 fn run() -> anyhow::Result<()> {
@@ -99,13 +141,18 @@ fn run() -> anyhow::Result<()> {
                     if rt.mlocked { "yes" } else { "no" }
                 );
             }
-            if let Some(n) = outcome.written {
+            let mut incomplete = None;
+            if let Some(report) = &outcome.log {
                 let path = opts
                     .log
                     .as_ref()
                     .map(|p| p.display().to_string())
                     .unwrap_or_default();
-                let _ = writeln!(out, "log: {n} tick records written to {path}");
+                let line = report.describe(&path);
+                let _ = writeln!(out, "{line}");
+                if !report.is_complete() {
+                    incomplete = Some(line);
+                }
             }
             if let Some(sig) = leg_driver::signals::last_signal() {
                 let _ = writeln!(out, "stopped by {sig}");
@@ -113,16 +160,25 @@ fn run() -> anyhow::Result<()> {
             let mode = outcome.stats.final_mode.map(Mode::name).unwrap_or("-");
             let _ = writeln!(out, "final mode: {mode}");
             let _ = out.flush();
+            let also = if incomplete.is_some() {
+                "; the log is incomplete too"
+            } else {
+                ""
+            };
             match outcome.exit {
                 ExitReason::Fault(bits) => anyhow::bail!(
-                    "stopped on a fault: {}",
+                    "stopped on a fault: {}{also}",
                     leg_driver::record::fault::describe(bits)
                 ),
                 ExitReason::Panic => {
-                    anyhow::bail!("the loop panicked; the motors were stopped safely")
+                    anyhow::bail!("the loop panicked; the motors were stopped safely{also}")
                 }
-                _ => Ok(()),
+                _ => {}
             }
+            if let Some(line) = incomplete {
+                return Err(LogIncomplete(format!("the log is incomplete: {line}")).into());
+            }
+            Ok(())
         }
         Cmd::Bringup(o) => {
             leg_driver::signals::install();
@@ -158,9 +214,13 @@ fn run() -> anyhow::Result<()> {
             csv,
             all,
             overwrite,
+            salvage,
         } => {
-            let s = export_csv(&log, &csv, all, overwrite)
+            let s = export_csv(&log, &csv, all, overwrite, salvage)
                 .with_context(|| format!("exporting {}", log.display()))?;
+            for g in &s.gaps {
+                println!("gap: {g}");
+            }
             println!(
                 "exported {} rows to {} ({} columns: {}){}",
                 s.rows,
@@ -175,6 +235,18 @@ fn run() -> anyhow::Result<()> {
             );
             if !s.left_out.is_empty() {
                 println!("left out (no value on any row): {}", s.left_out.join(","));
+            }
+            if !s.gaps.is_empty() {
+                println!(
+                    "salvaged: {} gap(s) listed above; {} row(s) next to gaps left out",
+                    s.gaps.len(),
+                    s.rows_left_out
+                );
+            } else if s.rows_left_out > 0 {
+                println!(
+                    "{} row(s) left out next to {} stretch(es) of ticks the real-time loop skipped (deadline misses)",
+                    s.rows_left_out, s.skipped
+                );
             }
             if s.nonfinite_required {
                 eprintln!(
@@ -202,6 +274,26 @@ fn run() -> anyhow::Result<()> {
                 eprintln!("leg-driver: {}", rt.warning);
             }
             println!("{}", r.report());
+            Ok(())
+        }
+        Cmd::Emulate { can, config } => {
+            leg_driver::signals::install();
+            let c = match config {
+                Some(p) => leg_driver::config::Config::load(&p)?,
+                None => leg_driver::config::Config::builtin_sim()?,
+            };
+            eprintln!(
+                "leg-driver: emulating motors hip (id {}) and knee (id {}) on {can} ({}); Ctrl-C stops",
+                c.file.motors.hip.id,
+                c.file.motors.knee.id,
+                c.file.motors.protocol.name()
+            );
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            let s = leg_driver::emulate::emulate(&c, &can, &stop)?;
+            println!(
+                "emulated: {} frames to the motors, {} replies to the bus, {} other frames ignored, {} plant steps",
+                s.to_motors, s.to_bus, s.ignored, s.steps
+            );
             Ok(())
         }
         Cmd::Check { config } => {
