@@ -545,6 +545,30 @@ class Decision:
     confounded: dict[str, list[str]]
 
 
+VIEW_GROUPS = (("joint", "momentum"), ("hip_torque", "knee_torque"))
+
+
+def group_gains(att: Attributor, old: Fit, new: Fit) -> tuple[float, float]:
+    """The best relative held-out MSE reduction and absolute RMSE reduction (N; torque views in
+    N equivalents, as weighted) over the groups of views with rows. With GRF views only this is
+    the gain on both views stacked."""
+    best_rel, best_n = -math.inf, -math.inf
+    for group in VIEW_GROUPS:
+        vs = [v for v in group if v in old.heldout_mse_view and v in new.heldout_mse_view]
+        if not vs:
+            continue
+        w = [att.weights[VIEWS.index(v)] for v in vs]
+        mo = sum(wi * old.heldout_mse_view[v] for wi, v in zip(w, vs, strict=True)) / len(vs)
+        mn = sum(wi * new.heldout_mse_view[v] for wi, v in zip(w, vs, strict=True)) / len(vs)
+        if mo <= 0:
+            continue
+        best_rel = max(best_rel, 1.0 - mn / mo)
+        best_n = max(best_n, math.sqrt(mo) - math.sqrt(max(mn, 0.0)))
+    if best_rel == -math.inf:
+        return 0.0, 0.0
+    return best_rel, best_n
+
+
 def criterion(n_eff: float, mse_new: float, mse_old: float, extra_params: int) -> float:
     """BIC-like held-out criterion; negative favours the larger model."""
     if mse_new <= 0 or mse_old <= 0:
@@ -588,9 +612,10 @@ def decide(att: Attributor, vocabulary: tuple[str, ...] = VOCABULARY, max_effect
             # A confounded partner may enter only when the pair separates on this log: both
             # parameters significant under the bootstrap (collinear signatures inflate sigma).
             f = att.fit(tuple(selected + [e]))
-            gain_rel = 1.0 - f.heldout_mse / current.heldout_mse if current.heldout_mse > 0 else 0.0
+            # Gains per group of views (GRF views, torque views): an effect that shows in one
+            # kind of row only is not diluted by the other's; the criterion is on all rows.
+            gain_rel, gain_n = group_gains(att, current, f)
             crit = criterion(n_eff, f.heldout_mse, current.heldout_mse, 1)
-            gain_n = math.sqrt(current.heldout_mse) - math.sqrt(max(f.heldout_mse, 0.0))
             # Material: a held-out gain of MIN_GAIN_N, or of MATERIAL_SHARE of the held-out MSE
             # (a small absolute gain on a residual near the noise floor: a state delay on slow
             # moves moves the GRF by hundredths of a newton, yet removes most of what is left).
