@@ -293,6 +293,10 @@ def run_joint(cols: dict[str, np.ndarray], dt: float, out: Path, opts: Options) 
 
     # --- plots -----------------------------------------------------------------------------------
     figs = plots.joint_plots(out, dt, held, grf, bj, bm, fj, fm, dec)
+    from grf_train.closeloop import drift as slow_drift  # time-varying effects (issue 23)
+
+    drift_report = slow_drift.section(cols, fj, grf_f, dt, fitm, held, out, opts.bootstrap)
+    figs.append(drift_report["plot"])
 
     n = len(cols["grf"])
     return {
@@ -320,6 +324,7 @@ def run_joint(cols: dict[str, np.ndarray], dt: float, out: Path, opts: Options) 
         "n_eff": dec.n_eff,
         "resim": resim,
         "plots": figs,
+        "drift": drift_report,
         "timing": {"analysis_s": analysis_s, "retrain_s": (retrain_info or {}).get("seconds"),
                    "total_s": time.perf_counter() - t0},
         "retrain": retrain_info,

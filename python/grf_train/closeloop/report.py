@@ -89,6 +89,10 @@ def markdown(r: dict) -> str:
             vgs = " / ".join(_f(vg.get(k), 2) for k in ("joint", "momentum")) if vg else "-"
             lines.append(f"| {c['name']} | {ps} | {_f(c['heldout_rmse'])} | {_f(c['heldout_gain'])} | {vgs} | {c.get('physical', '')} |")
         lines.append("")
+    if r.get("drift"):
+        from grf_train.closeloop.drift import markdown as drift_markdown
+
+        lines += drift_markdown(r["drift"])
     if r.get("plots"):
         lines += ["## Plots", ""] + [f"![{p}]({p})" for p in r["plots"]] + [""]
     if r.get("notes"):

@@ -260,6 +260,11 @@ def run_estimate(cols: dict, dt: float, out: Path, fit_fraction: float = 2.0 / 3
         notes_bridge = ""
     bridge_s = time.perf_counter() - t1
     figs = plots.estimate_plots(out, dt, held, g, y, corrected, bridged)
+    from grf_train.closeloop import drift as slow_drift  # time-varying effects (issue 23)
+
+    drift_report = slow_drift.section(cols, corrected, g, dt, sf.fit, held, out, bootstrap,
+                                      bridge=bridges)
+    figs.append(drift_report["plot"])
     decision = "none significant" if not effects else ", ".join(
         f"{e['name']} (" + ", ".join(f"{k}={v:.4g}" for k, v in e["params"].items()) + ")" for e in effects)
     material = _material(st_b, st_a)
@@ -302,6 +307,7 @@ def run_estimate(cols: dict, dt: float, out: Path, fit_fraction: float = 2.0 / 3
         "steps": steps,
         "plots": figs,
         "notes": notes,
+        "drift": drift_report,
         "timing": {"analysis_s": analysis_s, "bridge_s": bridge_s},
     }
 
