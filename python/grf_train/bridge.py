@@ -91,6 +91,22 @@ bridge of this shape (random weights). More than 8 members leave the lanes. Eigh
 3 x 8 (test 0.933 / 0.943) lost on the validation part (all 16: 0.838 against 0.718) and leave
 the issue's 6 x 8 member shape, so the shape stays. ``--ensemble 4`` gives a noisier bridge.
 
+Drift (``drift = "thermal"``, the default; :mod:`grf_train.drift`): the measured force falls
+against stage 1 over the session (:func:`rest_drift`), which no window of a few hundred ms can
+see. A first-order thermal state of the squared stage-1 estimate (the copper model ``I^2 R``,
+from a cold start at the first row, time constant ``drift_tau_s``) carries a correction
+``theta (gain (x - centre) + offset)`` fitted with the skip line; the networks learn what both
+leave; grf-infer runs the state (``bridge.drift``). The squared stage-1 estimate drives it, not
+the squared joint torques, because it is what a two-column log holds and on the robot it is
+already computed. Measured as the other choices were (4-member ensembles of seeds 0-3; MSE
+in N^2; trained before the validation part: validation / test, then trained before the test
+part: test): no drift 0.861 / 1.126, 1.003; tau 30 s 0.762 / 0.996, 0.895; 100 s
+0.849 / 1.077, 0.872; 300 s 0.889 / 1.166, 0.870. The validation part chose 30 s, and it is
+also the one that carried furthest forward (trained before 63 %, scored on the last 22 %);
+longer time constants keep the correction growing past the data and extrapolated worse there.
+The fitted gain is negative (the force's swing against stage 1 falls as the state rises, what
+a torque constant falling with temperature gives) and so is the offset.
+
 On the test part the model over-estimates at high force and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
 -0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit
 per motion gives 0.336, 0.319, 0.324, 0.300, 0.296 for the 4 s motions at 0.47 Hz starting at
@@ -106,6 +122,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 import torch
 
+from grf_train import drift as thermal
 from grf_train.data import bridge_windows, rest_cut
 from grf_train.metrics import scores
 from grf_train.models import ACTIVATIONS, MLP, ensemble, fold_input_transform
@@ -135,6 +152,10 @@ class BridgeRecipe:
     # Stance gate (bridge.stance_min, see gate()): N, None for no gate, or "auto" for
     # STANCE_AUTO_FRACTION of the training part's median stage-1 value (stance_gate()).
     stance_min: float | str | None = "auto"
+    # Slow drift (grf_train.drift): "thermal" fits a first-order thermal state's correction
+    # with the skip line; "none" leaves it out. See the module doc: drift.
+    drift: str = "thermal"
+    drift_tau_s: float = 30.0  # the thermal state's time constant, s
 
     def check(self) -> BridgeRecipe:
         """Raise ValueError naming the first setting out of its range; return the recipe."""
@@ -155,6 +176,11 @@ class BridgeRecipe:
              f"weight decay {self.weight_decay}: zero or positive"),
             (self.skip in ("linear", "none"), f"skip {self.skip!r}: linear | none"),
             (0 <= self.drop_head < 1, f"drop_head {self.drop_head}: a fraction in [0, 1)"),
+            (self.drift in ("thermal", "none"), f"drift {self.drift!r}: thermal | none"),
+            (finite(self.drift_tau_s) and self.drift_tau_s > 0,
+             f"drift_tau_s {self.drift_tau_s}: a positive time constant (s)"),
+            (self.drift == "none" or self.skip == "linear",
+             "drift thermal: needs skip linear (the correction is fitted with its line)"),
         ):
             if not ok:
                 raise ValueError(f"bridge recipe: {what}")
@@ -262,25 +288,59 @@ def _train_member(args: tuple) -> tuple[dict, dict]:
     return {"state": raw.state_dict(), "hidden": raw.hidden}, hist.to_dict()
 
 
+def drift_ref(stage1: np.ndarray) -> float:
+    """The thermal state's reference force (``ThermalDrift.ref_n``): the median stage-1 value
+    of the training part, N (so the state settles near 1 in stance)."""
+    med = float(np.median(stage1)) if len(stage1) else 0.0
+    return round(med, 3) if med > 0 else 1.0
+
+
+def drift_state(x: np.ndarray, recipe: BridgeRecipe, ref_n: float) -> np.ndarray | None:
+    """The thermal state after each row of the whole stage-1 series ``x`` (from a cold start at
+    its first row, as grf-infer runs it), or None for ``drift = "none"``."""
+    if recipe.drift == "none":
+        return None
+    return thermal.thermal_state(x, recipe.drift_tau_s, ref_n)
+
+
 def train_bridge(w_tr: np.ndarray, t_tr: np.ndarray, w_va: np.ndarray, t_va: np.ndarray,
-                 recipe: BridgeRecipe, jobs: int = 1, progress: object = None
+                 recipe: BridgeRecipe, jobs: int = 1, progress: object = None,
+                 theta: tuple[np.ndarray, np.ndarray] | None = None, ref_n: float = 1.0
                  ) -> tuple[MLP, list[dict], float]:
     """Train ``recipe.ensemble`` seeds and fold them into one raw-window network.
 
     Returns ``(model, member histories, wall seconds)``. ``jobs > 1`` trains seeds in parallel
-    worker processes. ``progress`` is an optional tqdm bar advanced once per member.
+    worker processes. ``progress`` is an optional tqdm bar advanced once per member. With
+    ``recipe.drift = "thermal"``, ``theta`` holds the thermal state at the training and
+    validation windows' target rows (:func:`drift_state`; ``ref_n`` the reference it was
+    computed with): the correction is fitted with the skip line, the networks learn what both
+    leave, and the model carries it as ``model.drift`` (applied by :func:`evaluate_windows`
+    and grf-infer, not by ``model(...)``).
     """
     t0 = time.perf_counter()
     recipe.check()
     if recipe.skip == "linear":
         path_gain(recipe.activation)  # refuse an activation that cannot carry the line early
+    if recipe.drift != "none" and theta is None:
+        raise ValueError(f"bridge recipe drift {recipe.drift!r}: give the thermal state of the "
+                         "windows (bridge.drift_state), or drift none")
     gate_n = stance_gate(recipe.stance_min, w_tr[:, -1])
-    w_tr, t_tr = in_stance(w_tr, t_tr, gate_n)
-    w_va, t_va = in_stance(w_va, t_va, gate_n)
+    th_tr, th_va = theta if theta is not None else (np.zeros(len(w_tr)), np.zeros(len(w_va)))
+    keep_tr = in_stance_mask(w_tr, gate_n)
+    keep_va = in_stance_mask(w_va, gate_n)
+    w_tr, t_tr, th_tr = w_tr[keep_tr], t_tr[keep_tr], th_tr[keep_tr]
+    w_va, t_va, th_va = w_va[keep_va], t_va[keep_va], th_va[keep_va]
     if len(w_tr) == 0:
         raise ValueError(f"no training window is in stance: each holds a stage-1 value below "
                          f"the stance gate ({gate_n} N)")
-    line = fit_line(w_tr, t_tr) if recipe.skip == "linear" else (0.0, 0.0)
+    drift = None
+    if recipe.drift == "thermal":
+        drift, line = thermal.fit(th_tr, w_tr[:, -1], t_tr, recipe.drift_tau_s, ref_n)
+        t_tr = t_tr - drift.correction(th_tr, w_tr[:, -1])
+        if len(w_va):
+            t_va = t_va - drift.correction(th_va, w_va[:, -1])
+    else:
+        line = fit_line(w_tr, t_tr) if recipe.skip == "linear" else (0.0, 0.0)
     seeds = [recipe.seed + k for k in range(recipe.ensemble)]
     tasks = [(w_tr, t_tr, w_va, t_va, recipe.to_dict(), s, line) for s in seeds]
     results: list[tuple[dict, dict]] = []
@@ -303,6 +363,7 @@ def train_bridge(w_tr: np.ndarray, t_tr: np.ndarray, w_va: np.ndarray, t_va: np.
     model = members[0] if len(members) == 1 else ensemble(members)
     if recipe.skip == "linear":
         model = add_linear_skip(model, line, float(np.mean(apply_line(line, w_tr))))
+    model.drift = drift
     return model.eval(), [h for _, h in results], time.perf_counter() - t0
 
 
@@ -376,6 +437,13 @@ def add_linear_skip(model: MLP, line: tuple[float, float], centre: float = 0.0) 
     return out
 
 
+def in_stance_mask(w: np.ndarray, stance_min: float | None) -> np.ndarray:
+    """Which windows :func:`in_stance` keeps."""
+    if stance_min is None or len(w) == 0:
+        return np.ones(len(w), dtype=bool)
+    return w.min(axis=1) >= stance_min
+
+
 def in_stance(w: np.ndarray, t: np.ndarray, stance_min: float | None
               ) -> tuple[np.ndarray, np.ndarray]:
     """The windows (and their targets) whose every stage-1 value is at least ``stance_min``,
@@ -397,10 +465,19 @@ def gate(p: np.ndarray, w: np.ndarray, stance_min: float | None) -> np.ndarray:
 
 
 def evaluate_windows(model: MLP, w: np.ndarray, t: np.ndarray,
-                     stance_min: float | None = None) -> tuple[dict, np.ndarray]:
+                     stance_min: float | None = None, theta: np.ndarray | None = None
+                     ) -> tuple[dict, np.ndarray]:
     """Scores and predictions of a raw-window bridge on windows ``w`` against targets ``t``,
-    gated at ``stance_min`` (N, see :func:`gate`)."""
-    p = gate(predict(model, torch.tensor(w, dtype=torch.float32)), w, stance_min)
+    gated at ``stance_min`` (N, see :func:`gate`), with the model's drift correction at the
+    windows' thermal states ``theta`` where the gate is open (required when it has one)."""
+    p = predict(model, torch.tensor(w, dtype=torch.float32))
+    d = getattr(model, "drift", None)
+    if d is not None and len(w):
+        if theta is None:
+            raise ValueError("the bridge carries a drift correction: give the windows' "
+                             "thermal states")
+        p = p + d.correction(theta, w[:, -1])
+    p = gate(p, w, stance_min)
     return scores(p, t), p
 
 
@@ -433,11 +510,18 @@ def seed_spread(x: np.ndarray, y: np.ndarray, recipe: BridgeRecipe, members: int
     if len(w_tr) == 0 or len(w_te) == 0:
         raise ValueError("too few rows for a contiguous train and test part")
     recipe = replace(recipe, stance_min=stance_gate(recipe.stance_min, x[h0:c2]))
+    ref_n = drift_ref(x[h0:c2])
+    theta = drift_state(x, recipe, ref_n)
+    r_tr = windows(x, y, [(h0, c2)], recipe.count, recipe.interval_ms)[2]
+    r_te = windows(x, y, [(c2, len(x))], recipe.count, recipe.interval_ms)[2]
+    th = None if theta is None else (theta[r_tr], theta[r_tr[:0]])
     preds = []
     for k in range(members):
         single = replace(recipe, ensemble=1, seed=first_seed + k)
-        model, _, _ = train_bridge(w_tr, t_tr, w_te[:0], t_te[:0], single, jobs)
-        preds.append(evaluate_windows(model, w_te, t_te, recipe.stance_min)[1])
+        model, _, _ = train_bridge(w_tr, t_tr, w_te[:0], t_te[:0], single, jobs, theta=th,
+                                   ref_n=ref_n)
+        preds.append(evaluate_windows(model, w_te, t_te, recipe.stance_min,
+                                      None if theta is None else theta[r_te])[1])
     p = np.asarray(preds)
 
     def mse(q: np.ndarray) -> float:

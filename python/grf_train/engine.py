@@ -73,8 +73,24 @@ def bridge_series(model: str | Path, stage1: np.ndarray) -> tuple[np.ndarray, np
             out = np.asarray(fn(np.ascontiguousarray(stage1, dtype=np.float64)),
                              dtype=np.float64).reshape(-1)
             return out, valid, "grf-infer"
-    x = weights.bridge_features(stage1, spec)
-    return _torch_eval(net, x), valid, "torch"
+    return torch_bridge_series(net, spec, stage1), valid, "torch"
+
+
+def torch_bridge_series(net: weights.Mlp, spec: dict, stage1: np.ndarray) -> np.ndarray:
+    """The Python reference of ``BridgeNet::series``: the network on the windows of the f32
+    stage-1 series (histories pre-filled with the first value), plus the drift correction
+    (``net.drift``, its thermal state from a cold start at the first row) where the stance gate
+    is open. N, one value per row."""
+    x = np.asarray(stage1, dtype=np.float32).astype(np.float64)
+    w = weights.bridge_features(x, spec)
+    out = _torch_eval(net, w)
+    drift = getattr(net, "drift", None)
+    if drift is not None:
+        delta = drift.correction(drift.state(x), x)
+        gate = getattr(net, "stance_min", None)
+        open_ = np.ones(len(x), dtype=bool) if gate is None else ~(w < gate).any(axis=1)
+        out = out + np.where(open_, delta, 0.0)
+    return out
 
 
 def estimate_log(model: str | Path, path: str | Path, cols: dict[str, np.ndarray]

@@ -19,6 +19,7 @@ a dict with these keys (any stage may be absent or ``None``)::
       "stage1_prior": {"kind": "static_map", ...} or None,   # grf_train.prior
       "stage1_output_min": 0.0 or None,     # floor of the stage-1 estimate, N
       "bridge_stance_min": 4.6 or None,     # the bridge's stance gate, N
+      "bridge_drift": {"kind": "thermal", ...} or None,  # grf_train.drift (bridge.drift)
       "info": {...},                        # provenance, JSON-serialisable
       ...                                   # anything else (epoch, optimiser state) is ignored
     }
@@ -105,6 +106,10 @@ class Mlp(nn.Module):
         #: Bridge stance gate, N; None: none. Where any input (a stage-1 value) is below it,
         #: the output is the newest input (the last column) instead of the network's.
         self.stance_min: float | None = None
+        #: Bridge drift correction (``grf_train.drift.ThermalDrift``, stored as ``bridge.drift``);
+        #: None: none. It needs a run-time state, so :meth:`forward` does not apply it:
+        #: ``grf_train.engine.bridge_series`` does, as grf-infer does.
+        self.drift: Any = None
 
     def set_norm(
         self,
@@ -291,6 +296,9 @@ def save_model(
             if not np.isfinite(gate):
                 raise ValueError(f"bridge.stance_min: {gate} is not a finite force (N)")
             metadata["bridge.stance_min"] = json.dumps(float(gate))
+        drift = getattr(net, "drift", None) if isinstance(net, Mlp) else None
+        if stage == "bridge" and drift is not None:
+            metadata["bridge.drift"] = json.dumps(drift.check().to_json())
     if info is not None:
         metadata["info"] = json.dumps(info, default=str)
     _atomic_write(path, tensors, metadata, force)
@@ -319,8 +327,9 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
 def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a ``grf-mlp/1`` file back: ``{"stage1": Mlp|None, "bridge": Mlp|None,
     "stage1_features": dict|None, "bridge_features": dict|None, "stage1_prior": dict|None,
-    "stage1_output_min": float|None, "bridge_stance_min": float|None, "info": dict|None}`` (the
-    stage-1 Mlp carries its prior and floor, the bridge Mlp its stance gate)."""
+    "stage1_output_min": float|None, "bridge_stance_min": float|None, "bridge_drift": dict|None,
+    "info": dict|None}`` (the stage-1 Mlp carries its prior and floor, the bridge Mlp its stance
+    gate and drift correction)."""
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
@@ -362,6 +371,12 @@ def load_model(path: str | os.PathLike[str]) -> dict[str, Any]:
     if "bridge.stance_min" in meta and out["bridge"] is not None:
         out["bridge_stance_min"] = float(json.loads(meta["bridge.stance_min"]))
         out["bridge"].stance_min = out["bridge_stance_min"]
+    out["bridge_drift"] = None
+    if "bridge.drift" in meta and out["bridge"] is not None:
+        from grf_train.drift import ThermalDrift
+
+        out["bridge"].drift = ThermalDrift.from_json(meta["bridge.drift"])
+        out["bridge_drift"] = out["bridge"].drift.to_json()
     return out
 
 
@@ -426,6 +441,8 @@ def save_checkpoint(
         ckpt[f"{stage}_features"] = dict(feats if feats is not None else default)
     if bridge is not None and getattr(bridge, "stance_min", None) is not None:
         ckpt["bridge_stance_min"] = float(bridge.stance_min)
+    if bridge is not None and getattr(bridge, "drift", None) is not None:
+        ckpt["bridge_drift"] = bridge.drift.check().to_json()
     ckpt.update(dict(extra or {}))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -479,6 +496,11 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     out["bridge_stance_min"] = ckpt.get("bridge_stance_min")
     if out["bridge_stance_min"] is not None and out["bridge"] is not None:
         out["bridge"].stance_min = float(out["bridge_stance_min"])
+    out["bridge_drift"] = ckpt.get("bridge_drift")
+    if out["bridge_drift"] is not None and out["bridge"] is not None:
+        from grf_train.drift import ThermalDrift
+
+        out["bridge"].drift = ThermalDrift.from_json(out["bridge_drift"])
     if not found:
         raise ValueError(f"{path}: checkpoint holds neither stage1 nor bridge")
     return out

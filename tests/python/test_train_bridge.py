@@ -79,7 +79,7 @@ def test_skip_recipe_trains_and_runs_in_the_engine(tmp_path: Path) -> None:
     count, interval = 5, 20
     w, t, _ = windows(x, y, [(0, len(x))], count, interval)
     r = BridgeRecipe(count=count, interval_ms=interval, hidden=(8, 8), epochs=4, ensemble=2,
-                     batch=128)
+                     batch=128, drift="none")
     model, hists, _ = train_bridge(w, t, w[:0], t[:0], r)
     assert len(hists) == 2 and model.hidden == [18, 18]  # 2 x 8 + the skip's pair
     s, pred = evaluate_windows(model, w, t)
@@ -190,7 +190,7 @@ def test_stance_gate_trains_on_stance_windows_and_both_engines_pass_stage1_throu
     span = (count - 1) * interval
     w, t, _ = windows(x, y, [(0, len(x))], count, interval)
     r = BridgeRecipe(count=count, interval_ms=interval, hidden=(8, 8), epochs=3, ensemble=1,
-                     batch=128, stance_min=5.0)
+                     batch=128, stance_min=5.0, drift="none")
     model, _, _ = train_bridge(w, t, w[:0], t[:0], r)
     closed = w.min(axis=1) < r.stance_min
     assert closed.sum() == 100 + span  # the flight and the windows reaching back into it

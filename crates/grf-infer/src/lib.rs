@@ -6,7 +6,8 @@
 //!   ensembles of eight narrow members run one member per SIMD lane ([`lanes`]).
 //! - [`ModelFile`]: the loader (typed [`LoadError`]s, never panics on bad bytes).
 //! - [`TwoStageEstimator`]: stage 1 on joint-state histories plus the optional Sim2Real bridge,
-//!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules.
+//!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules;
+//!   [`drift`]: the bridge's thermal-drift correction and its run-time state.
 //! - [`bench`](mod@bench): timing helpers for any [`GrfEstimator`]; [`alloc_probe`]: the
 //!   per-thread allocation count behind the no-allocation tests; [`report`]: the command-line
 //!   tools' error reports.
@@ -16,6 +17,7 @@
 pub mod act;
 pub mod alloc_probe;
 pub mod bench;
+pub mod drift;
 pub mod error;
 pub mod estimate;
 pub mod features;
@@ -28,6 +30,7 @@ pub mod report;
 pub mod two_stage;
 
 pub use act::Activation;
+pub use drift::ThermalDrift;
 pub use error::LoadError;
 pub use estimate::{Estimate, GrfEstimator};
 pub use features::{BridgeFeatures, Ring, Signal, Stage1Features};

@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 use grf_infer::bench::{Timing, bench_estimator, demo_states, time_per_call};
 use grf_infer::{
     Activation, BridgeFeatures, BridgeNet, Isa, Mlp, ModelFile, PAPER_BRIDGE_SIZES,
-    PAPER_STAGE1_SIZES, Stage1Features, Stage1Net, TwoStageEstimator,
+    PAPER_STAGE1_SIZES, Stage1Features, Stage1Net, ThermalDrift, TwoStageEstimator,
 };
 use serde_json::json;
 
@@ -25,7 +25,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Time stage 1, the bridge and the full update (median and p99 per call, ns).
+    /// Time stage 1, the bridge, the drift correction and the full update (median and p99 per
+    /// call, ns).
     Bench {
         /// Print one JSON object instead of text.
         #[arg(long)]
@@ -165,10 +166,33 @@ fn bench(
     let s1_sizes = s1.mlp.sizes().to_vec();
     let b_sizes = b.mlp.sizes().to_vec();
     let (s1_macs, b_macs) = (s1.mlp.macs(), b.mlp.macs());
+    // The drift correction alone (one state step and the correction per tick): the model's
+    // own, or the default recipe's shape with representative values.
+    let had_drift = b.drift.is_some();
+    let drift = match b.drift {
+        Some(d) => d,
+        None => ThermalDrift::new(30.0, 42.0, -0.06, -1.0, 42.0, b.features.period_ms)?,
+    };
+    let mut theta = 0.0f64;
+    let t_d = time_per_call(
+        |k| {
+            let x = black_box(40.0 + (k % 13) as f32);
+            drift.step(&mut theta, x);
+            black_box(drift.correction(theta, x));
+        },
+        batches,
+        per_batch,
+    );
     let mut only1 = TwoStageEstimator::from_parts(s1.clone(), None)?;
     let t_u1 = bench_estimator(&mut only1, &states, batches, per_batch);
-    let mut est = TwoStageEstimator::from_parts(s1, Some(b))?;
+    let mut b_other = b.clone();
+    b_other.drift = if had_drift { None } else { Some(drift) };
+    let mut est = TwoStageEstimator::from_parts(s1.clone(), Some(b))?;
     let t_u = bench_estimator(&mut est, &states, batches, per_batch);
+    // The same update with the drift correction toggled, so its cost shows in one run.
+    let mut est_other = TwoStageEstimator::from_parts(s1, Some(b_other))?;
+    let t_uo = bench_estimator(&mut est_other, &states, batches, per_batch);
+    let (t_u_drift, t_u_plain) = if had_drift { (t_u, t_uo) } else { (t_uo, t_u) };
 
     if json_out {
         let out = json!({
@@ -177,10 +201,16 @@ fn bench(
             "update_ns": t_u.median_ns, "update_p99_ns": t_u.p99_ns,
             "update_stage1_only_ns": t_u1.median_ns, "update_stage1_only_p99_ns": t_u1.p99_ns,
             "bridge_chunked_ns": t_bc.map(|t| t.median_ns),
+            "drift_ns": t_d.median_ns, "model_has_drift": had_drift,
+            "update_with_drift_ns": t_u_drift.median_ns,
+            "update_without_drift_ns": t_u_plain.median_ns,
             "bridge_lane_members": lane_members,
             "detail": {"stage1": timing_json(&t_s1), "bridge": timing_json(&t_b),
                        "bridge_chunked": t_bc.as_ref().map(timing_json),
-                       "update": timing_json(&t_u), "update_stage1_only": timing_json(&t_u1)},
+                       "update": timing_json(&t_u), "update_stage1_only": timing_json(&t_u1),
+                       "drift": timing_json(&t_d),
+                       "update_with_drift": timing_json(&t_u_drift),
+                       "update_without_drift": timing_json(&t_u_plain)},
             "isa": want.name(), "model": source, "bridge_model": bridge_source,
             "stage1_sizes": s1_sizes, "bridge_sizes": b_sizes,
             "stage1_macs": s1_macs, "bridge_macs": b_macs,
@@ -198,12 +228,18 @@ fn bench(
         if lane_members > 0 {
             println!("  bridge: an ensemble, {lane_members} members run one per SIMD lane");
         }
+        if !had_drift {
+            println!("  drift: the bridge has none; timed with the default recipe's shape");
+        }
         let chunked = t_bc.map(|t| ("bridge, chunked kernels", t));
         for (name, t) in [
             ("stage 1", t_s1),
             ("bridge", t_b),
             ("update (stage 1 only)", t_u1),
             ("update (both stages)", t_u),
+            ("drift state + correction", t_d),
+            ("update, with drift", t_u_drift),
+            ("update, without drift", t_u_plain),
         ]
         .into_iter()
         .chain(chunked)
@@ -230,7 +266,10 @@ fn info(path: PathBuf) -> Result<()> {
     let b = m.bridge.as_ref().map(|b| {
         json!({"sizes": b.mlp.sizes(), "activation": b.mlp.activation().name(),
                "count": b.features.count, "step_ticks": b.features.step,
-               "period_ms": b.features.period_ms, "lane_members": b.mlp.lane_members()})
+               "period_ms": b.features.period_ms, "lane_members": b.mlp.lane_members(),
+               "drift": b.drift.map(|d| json!({"kind": "thermal", "tau_s": d.tau_s,
+                                                "ref_n": d.ref_n, "gain": d.gain,
+                                                "offset_n": d.offset_n, "centre_n": d.centre_n}))})
     });
     println!(
         "{}",

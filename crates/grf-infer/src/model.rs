@@ -6,6 +6,7 @@ use std::path::Path;
 use safetensors::{Dtype, SafeTensors};
 
 use crate::act::Activation;
+use crate::drift::ThermalDrift;
 use crate::error::LoadError;
 use crate::features::{BridgeFeatures, Stage1Features};
 use crate::mlp::{LinearSpec, Mlp};
@@ -87,32 +88,56 @@ pub struct BridgeNet {
     /// back into one) the two-stage estimate is the newest stage-1 estimate: a bridge trained
     /// on stance data would only extrapolate there.
     pub stance_min: Option<f32>,
+    /// Slow-drift correction (`bridge.drift`), if any: a thermal state driven by the stage-1
+    /// estimate whose correction is added to the network's output while the gate is open.
+    /// Its state lives with whoever feeds the bridge ([`crate::TwoStageEstimator`],
+    /// [`BridgeNet::series`]).
+    pub drift: Option<ThermalDrift>,
 }
 
 impl BridgeNet {
-    /// A bridge without a stance gate.
+    /// A bridge without a stance gate or drift correction.
     pub fn new(mlp: Mlp, features: BridgeFeatures) -> Self {
         Self {
             mlp,
             features,
             stance_min: None,
+            drift: None,
         }
     }
 
     /// Run on the window already in `mlp`'s input (oldest first, newest last), applying the
-    /// stance gate, N. No allocation.
+    /// stance gate, N; no drift correction. No allocation.
     #[inline]
     pub fn run(&mut self) -> f32 {
-        if let Some(m) = self.stance_min {
-            let input = self.mlp.input();
-            // The window's lowest value, without a data-dependent exit (the early-exit loop
-            // was a visible share of the update's profile). NaN is never the minimum, as with
-            // `v < m` per value.
-            if input.iter().fold(f32::INFINITY, |a, &v| a.min(v)) < m {
-                return input[input.len() - 1];
-            }
+        match self.gate_closed() {
+            Some(newest) => newest,
+            None => self.mlp.run(),
         }
-        self.mlp.run()
+    }
+
+    /// Like [`BridgeNet::run`], with the drift correction at thermal state `theta` added to the
+    /// network's output (none without a drift, or while the gate is closed), N. No allocation.
+    #[inline]
+    pub fn run_at(&mut self, theta: f64) -> f64 {
+        if let Some(newest) = self.gate_closed() {
+            return newest as f64;
+        }
+        let input = self.mlp.input();
+        let newest = input[input.len() - 1];
+        let delta = self.drift.map_or(0.0, |d| d.correction(theta, newest));
+        self.mlp.run() as f64 + delta
+    }
+
+    /// The newest window value when the stance gate is closed (the estimate is stage 1's).
+    #[inline]
+    fn gate_closed(&self) -> Option<f32> {
+        let m = self.stance_min?;
+        let input = self.mlp.input();
+        // The window's lowest value, without a data-dependent exit (the early-exit loop was a
+        // visible share of the update's profile). NaN is never the minimum, as with `v < m`
+        // per value.
+        (input.iter().fold(f32::INFINITY, |a, &v| a.min(v)) < m).then_some(input[input.len() - 1])
     }
 }
 
@@ -365,10 +390,15 @@ impl ModelFile {
                 });
             }
             let stance_min = optional_force(&metadata, "bridge.stance_min")?;
+            let drift = metadata
+                .get(crate::drift::KEY)
+                .map(|json| ThermalDrift::parse(json, features.period_ms))
+                .transpose()?;
             Some(BridgeNet {
                 mlp,
                 features,
                 stance_min,
+                drift,
             })
         } else {
             None

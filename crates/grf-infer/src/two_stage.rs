@@ -13,6 +13,12 @@
 //! of stage-1 outputs is at least that force; otherwise the two-stage estimate is the newest
 //! stage-1 estimate (in flight, with stage 1 floored at 0 N, that is 0 N).
 //!
+//! # Drift correction
+//! A bridge with a `bridge.drift` ([`crate::drift`]) gets a thermal state, advanced by every
+//! finite stage-1 output from 0 at construction or [`GrfEstimator::reset`] (a cold motor) and
+//! held over invalid samples; its correction is added to the bridged estimate while the stance
+//! gate is open.
+//!
 //! # Bad input
 //! A joint state with a NaN or Inf component gives [`Estimate::INVALID`] (values NaN, `valid =
 //! false`) and is not pushed: the last finite sample is pushed again in its place (sample and
@@ -46,6 +52,8 @@ pub struct TwoStageEstimator {
     seeded: bool,
     y_seeded: bool,
     last_y: f32,
+    /// Thermal state of the bridge's drift correction (dimensionless; 0 when cold).
+    theta: f64,
     good: usize,
     need: usize,
     metadata: BTreeMap<String, String>,
@@ -73,6 +81,7 @@ impl TwoStageEstimator {
             seeded: false,
             y_seeded: false,
             last_y: 0.0,
+            theta: 0.0,
             good: 0,
             need: 0,
             metadata: BTreeMap::new(),
@@ -151,6 +160,11 @@ impl TwoStageEstimator {
         &self.metadata
     }
 
+    /// The thermal state of the bridge's drift correction (0 without one, or when cold).
+    pub fn drift_state(&self) -> f64 {
+        self.theta
+    }
+
     /// Good ticks needed before `warm` is true.
     pub fn warmup_ticks(&self) -> usize {
         self.need
@@ -221,12 +235,14 @@ impl Stage1Net {
 impl BridgeNet {
     /// Run the bridge alone over a series of stage-1 outputs (one per tick), with the same
     /// history rules as the online estimator: pre-filled with the first finite value, a
-    /// non-finite value gives NaN and the last finite value is held in its place.
+    /// non-finite value gives NaN and the last finite value is held in its place; the drift's
+    /// thermal state (if any) starts cold at the first value and holds over non-finite ones.
     pub fn series(&mut self, y: &[f64]) -> Vec<f64> {
         let f = self.features;
         let mut ring = Ring::new(f.span() + 1, 0.0f32);
         let mut seeded = false;
         let mut last = 0.0f32;
+        let mut theta = 0.0f64;
         y.iter()
             .map(|&v| {
                 if !v.is_finite() {
@@ -243,6 +259,9 @@ impl BridgeNet {
                     seeded = true;
                 }
                 last = v;
+                if let Some(d) = &self.drift {
+                    d.step(&mut theta, v);
+                }
                 let window = ring.recent(f.span() + 1);
                 for (d, v) in self
                     .mlp
@@ -252,7 +271,7 @@ impl BridgeNet {
                 {
                     *d = *v;
                 }
-                let out = self.run() as f64;
+                let out = self.run_at(theta);
                 if out.is_finite() { out } else { f64::NAN }
             })
             .collect()
@@ -289,6 +308,9 @@ impl GrfEstimator for TwoStageEstimator {
         self.last_y = y;
         let bridged = match &mut self.bridge {
             Some(b) => {
+                if let Some(d) = &b.drift {
+                    d.step(&mut self.theta, y);
+                }
                 let window = self.yhist.recent(b.features.span() + 1);
                 for (d, v) in b
                     .mlp
@@ -298,12 +320,12 @@ impl GrfEstimator for TwoStageEstimator {
                 {
                     *d = *v;
                 }
-                let b = b.run();
+                let b = b.run_at(self.theta);
                 if !b.is_finite() {
                     self.good = 0;
                     return Estimate::INVALID;
                 }
-                b as f64
+                b
             }
             None => f64::NAN,
         };
@@ -321,5 +343,6 @@ impl GrfEstimator for TwoStageEstimator {
         self.y_seeded = false;
         self.good = 0;
         self.last_y = 0.0;
+        self.theta = 0.0;
     }
 }

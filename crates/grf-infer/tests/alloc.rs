@@ -40,7 +40,10 @@ fn no_allocation_in_100k_updates_with_an_ensemble_bridge_in_lanes() {
         step: 5,
         period_ms: 1,
     };
-    est.set_bridge(Some(BridgeNet::new(mlp, features))).unwrap();
+    let mut bridge = BridgeNet::new(mlp, features);
+    // With the thermal drift correction of the default recipe: its state is one f64.
+    bridge.drift = Some(grf_infer::ThermalDrift::new(30.0, 42.0, -0.06, -1.0, 42.0, 1).unwrap());
+    est.set_bridge(Some(bridge)).unwrap();
     no_allocation_in(est);
 }
 

@@ -459,3 +459,72 @@ fn stance_min_gates_the_bridge_to_windows_in_stance() {
         &["five", "-inf"],
     );
 }
+
+#[test]
+fn drift_correction_runs_from_a_cold_start_and_older_files_load() {
+    const SPEC: &str = r#"{"kind":"thermal","driver":"stage1_squared","tau_s":2.0,"ref_n":30.0,"gain":-0.05,"offset_n":-1.5,"centre_n":30.0}"#;
+    let bridge = |drift: Option<&str>| {
+        let mut m = two_stage_meta();
+        if let Some(v) = drift {
+            m.insert("bridge.drift".into(), v.into());
+        }
+        ModelFile::from_bytes(&file(&paper_tensors(), m))
+            .unwrap()
+            .bridge
+            .unwrap()
+    };
+    // A file without the key (every file written before it) loads with no drift.
+    let (mut plain, mut drifting) = (bridge(None), bridge(Some(SPEC)));
+    assert!(plain.drift.is_none());
+    let d = drifting.drift.expect("bridge.drift parsed");
+    assert_eq!((d.tau_s, d.ref_n, d.gain), (2.0, 30.0, -0.05));
+    let y: Vec<f64> = (0..6000)
+        .map(|i| 30.0 + 5.0 * (i as f64 * 0.01).sin())
+        .collect();
+    let (a, b) = (plain.series(&y), drifting.series(&y));
+    // The state starts cold: the first tick's correction is one step of the recursion.
+    let mut theta = 0.0;
+    for (i, (&yi, (&ai, &bi))) in y.iter().zip(a.iter().zip(&b)).enumerate() {
+        d.step(&mut theta, yi as f32);
+        let want = ai + d.correction(theta, yi as f32);
+        assert!((bi - want).abs() < 1e-9, "tick {i}: {bi} vs {want}");
+    }
+    // After three time constants the state is near the mean heating (~1): a visible shift.
+    assert!(
+        (b[5999] - a[5999]).abs() > 0.5,
+        "{} vs {}",
+        b[5999],
+        a[5999]
+    );
+    // The online estimator carries the same state and resets it.
+    let mut m = two_stage_meta();
+    m.insert("bridge.drift".into(), SPEC.into());
+    let mut e = TwoStageEstimator::from_bytes(&file(&paper_tensors(), m)).unwrap();
+    use grf_infer::{GrfEstimator, JointState};
+    let s = JointState {
+        q: [1.0568, -2.1429],
+        dq: [0.0, 0.0],
+        tau: [-0.675, 3.394],
+    };
+    let mut want = 0.0;
+    for _ in 0..100 {
+        let est = e.update(&s);
+        d.step(&mut want, est.stage1 as f32);
+    }
+    assert_eq!(e.drift_state(), want);
+    e.reset();
+    assert_eq!(e.drift_state(), 0.0);
+    for bad in [
+        r#"{"kind":"thermal","tau_s":0,"ref_n":30,"gain":0,"offset_n":0,"centre_n":0}"#,
+        r#"{"kind":"linear","tau_s":1,"ref_n":30,"gain":0,"offset_n":0,"centre_n":0}"#,
+        "[1, 2]",
+    ] {
+        let mut m = two_stage_meta();
+        m.insert("bridge.drift".into(), bad.into());
+        let (e, s) = err(&file(&paper_tensors(), m));
+        assert!(
+            matches!(e, LoadError::Metadata { .. }) && s.contains("bridge.drift"),
+            "{bad}: {s}"
+        );
+    }
+}

@@ -6,7 +6,8 @@ Sim2Real CSV, headerless or headed ``stage1,grf`` / ``estimate,grf`` (then ``--m
 a bridge, fed with the CSV's stage-1 column; with
 ``--stage1-only`` that column itself is scored, on the rows the bridge scores). Prints RMSE,
 MSE, R^2, max error and n (``--json``: one JSON object), optionally a PNG of estimate vs
-measured over time. Rows before the estimator's histories are full are not scored.
+measured over time. Rows before the estimator's histories are full are not scored, nor (with
+``--from-row N``) rows before N, through which the estimator still runs.
 """
 
 from __future__ import annotations
@@ -51,11 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "stops are scored with flight/landing, not settled stance; settled rows "
                         "with the foot force on its friction cone's edge (a simulated log's "
                         "grf_x) are also scored apart, as friction_cone in --json")
+    parser.add_argument("--from-row", type=int, default=0, metavar="N",
+                        help="score only data rows N.. (0-based; e.g. a session's later part "
+                        "after a warm-up): every state (histories, the bridge's thermal drift "
+                        "state) still runs from the first row")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
-             robot: str | None = None
+             robot: str | None = None, from_row: int = 0
              ) -> tuple[dict, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Score ``model`` on ``data``: ``(result, time s, measured, {name: estimate})``.
 
@@ -63,19 +68,23 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
     when present and not ``stage1_only``), plus ``kind``, ``engine`` and per-stage scores. On a
     log with contact flags it also scores settled stance and flight/landing apart; with
     ``robot`` (a robot spec) the rows at a joint stop (:func:`away_from_stops`) go with the
-    latter.
+    latter. ``from_row`` (0-based data row) leaves the rows before it unscored; the estimator
+    still runs through them.
     """
     if not Path(model).exists():
         raise DataError(model, "no such model file")
+    if from_row < 0:
+        raise ValueError(f"--from-row {from_row}: a data row, 0 or more")
     kind = detect_kind(data)
     result: dict = {"model": str(model), "data": str(data), "kind": kind}
     if kind == "raisim":
         feats, grf = read_raisim(data)
         est, eng = engine.stage1_rows(model, feats)
-        s = scores(est, grf)
+        keep = scored_from(data, len(grf), from_row)
+        s = scores(est[keep], grf[keep])
         result.update(s)
         result.update({"stage": "stage1", "engine": eng, "stage1": s})
-        return result, np.arange(len(grf)) / 1000.0, grf, {"stage 1": est}
+        return result, np.arange(len(grf))[keep] / 1000.0, grf[keep], {"stage 1": est[keep]}
     if kind == "sim2real":
         x, y = read_sim2real(data)
         b, valid, eng = engine.bridge_series(model, x)
@@ -83,6 +92,7 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
 
         spec = weights.load_model(model)["bridge_features"] or weights.BRIDGE_FEATURES
         check_history(data, len(x), int(spec["count"]), int(spec["interval_ms"]))
+        valid = valid & scored_from(data, len(x), from_row)
         s, s1 = scores(b[valid], y[valid]), scores(x[valid], y[valid])
         result.update(s1 if stage1_only else s)  # stage 1 alone: the CSV's own column
         result.update({"stage": "stage1" if stage1_only else "bridge",
@@ -93,6 +103,7 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
     cols = read_log(data)
     out, eng = engine.estimate_log(model, data, cols)
     valid = np.asarray(out["valid"], dtype=bool) & warm_rows(model, cols)
+    valid &= scored_from(data, len(valid), from_row)
     if not valid.any():
         raise DataError(data, "too few rows for the estimator's history: no valid estimate",
                         row=len(valid))
@@ -127,6 +138,14 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
     result.update(result[main])
     result["stage"] = main
     return result, cols["t"][valid], grf[valid], estimates
+
+
+def scored_from(data: str | Path, n_rows: int, from_row: int) -> np.ndarray:
+    """Rows ``from_row..`` of ``n_rows`` (0-based data rows); a DataError when none is left."""
+    if from_row >= n_rows:
+        raise DataError(data, f"--from-row {from_row}: the data has {n_rows} rows, so none "
+                        "would be scored", row=n_rows)
+    return np.arange(n_rows) >= from_row
 
 
 def clear_of(events: np.ndarray, back: int, ahead: int = 0) -> np.ndarray:
@@ -260,7 +279,9 @@ def warm_rows(model: str | Path, cols: dict[str, np.ndarray]) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print."""
-    result, t, measured, estimates = evaluate(args.model, args.data, args.stage1_only, args.robot)
+    result, t, measured, estimates = evaluate(args.model, args.data, args.stage1_only, args.robot,
+                                              args.from_row)
+    result["from_row"] = args.from_row
     if args.stage1_only:
         estimates = {k: v for k, v in estimates.items() if k.startswith("stage 1")}
     if args.plot:

@@ -60,10 +60,10 @@ def _check(out: Path, model: dict[str, Any]) -> dict[str, float]:
         result["stage1_max_rel_diff"] = float(np.max(diff / np.maximum(1.0, np.abs(ref))))
     if model.get("bridge") is not None:
         net = model["bridge"]
+        from grf_train.engine import torch_bridge_series
+
         y = 40.0 + 5.0 * np.sin(np.arange(3000) * 0.01)
-        feats = weights.bridge_features(y.astype(np.float32).astype(np.float64), model.get("bridge_features"))
-        with torch.inference_mode():
-            ref = net(torch.tensor(feats, dtype=torch.float32)).numpy()[:, 0].astype(np.float64)
+        ref = torch_bridge_series(net, model.get("bridge_features") or weights.BRIDGE_FEATURES, y)
         diff = np.abs(est.bridge_series(y) - ref)
         result["bridge_max_abs_diff"] = float(np.max(diff))
         result["bridge_max_rel_diff"] = float(np.max(diff / np.maximum(1.0, np.abs(ref))))

@@ -192,8 +192,9 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
     x, y = arrays["x"], arrays["y"]
     if spec["max_rows"]:
         x, y = x[: spec["max_rows"]], y[: spec["max_rows"]]
+    # The window table compares window shapes alone, as the paper's Table 5 does: no drift.
     recipe = BridgeRecipe(count=count, interval_ms=interval, epochs=spec["epochs"],
-                          ensemble=spec.get("ensemble", 1))
+                          ensemble=spec.get("ensemble", 1), drift="none")
     _, c2 = contiguous_cuts(x)
     h0 = head_cut(x, recipe.drop_head, c2)  # the oldest rows are left out, as in train-bridge
     wtr, ttr, _ = windows(x, y, [(h0, c2)], count, interval)

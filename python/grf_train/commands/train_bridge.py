@@ -6,9 +6,12 @@ headed ``stage1,grf`` / ``estimate,grf``) or a measured log
 column, the estimate ``leg-driver`` computed on the robot). Reports a contiguous split in time
 (cut in a rest period: train | held-out test, the last ~22 % of the rows; ``--validation`` adds
 an early-stopping part before the test part; the rows before a rest near 15 % are left out of
-every part's training data, ``--drop-head``) and a random row split, then trains the deployed
-bridge on all rows and writes ``DIR/bridge.safetensors``, ``DIR/metrics.json`` and
-``DIR/bridge.png`` (the contiguous-split model on its held-out part).
+every part's training data, ``--drop-head``; ``--from-row N`` puts the test part at rows N..)
+and a random row split, then trains the deployed bridge on all rows and writes
+``DIR/bridge.safetensors``, ``DIR/metrics.json`` and ``DIR/bridge.png`` (the contiguous-split
+model on its held-out part). The default recipe
+carries a thermal drift correction (``--drift``, :mod:`grf_train.drift`), its state run from
+the first row.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from grf_train.bridge import (
     STANCE_AUTO_FRACTION,
     BridgeRecipe,
     contiguous_cuts,
+    drift_ref,
+    drift_state,
     evaluate_windows,
     head_cut,
     random_split,
@@ -82,6 +87,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="leave out the rows before a rest near this fraction (0: none)")
     parser.add_argument("--validation", action="store_true",
                         help="hold out a contiguous validation part for early stopping")
+    parser.add_argument("--drift", default=d.drift, choices=["thermal", "none"],
+                        help="slow-drift correction carried in the model (default thermal: a "
+                        "first-order thermal state driven by the squared stage-1 estimate, its "
+                        "correction fitted with the skip line; grf_train.drift)")
+    parser.add_argument("--drift-tau", type=float, default=d.drift_tau_s, metavar="S",
+                        help=f"the thermal state's time constant, s (default {d.drift_tau_s:g})")
+    parser.add_argument("--from-row", type=int, metavar="N",
+                        help="put the contiguous test part at data rows N.. (0-based; trained "
+                        "on the rows before): every state, windows and the thermal state, runs "
+                        "from the first row (default: a rest near 78 %% of the rows)")
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--stance-min", type=gate_option, default=d.stance_min,
                         help="stance gate, N, 'none' or 'auto' (default: "
@@ -118,7 +133,8 @@ def recipe_from_args(args: argparse.Namespace) -> BridgeRecipe:
                      design=args.design, epochs=args.epochs, lr=args.lr,
                      weight_decay=args.weight_decay, batch=args.batch, schedule=args.schedule,
                      ensemble=args.ensemble, validation=args.validation, skip=args.skip,
-                     drop_head=args.drop_head, seed=args.seed, stance_min=args.stance_min)
+                     drop_head=args.drop_head, seed=args.seed, stance_min=args.stance_min,
+                     drift=args.drift, drift_tau_s=args.drift_tau)
     if args.quick:
         r.epochs = min(r.epochs, 6)
         r.ensemble = min(r.ensemble, 2)
@@ -185,17 +201,39 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     c1, c2 = contiguous_cuts(x)
+    span = (recipe.count - 1) * interval
+    if args.from_row is not None:
+        if not span < args.from_row < n:
+            raise DataError(args.data, f"--from-row {args.from_row}: the test part must start "
+                            f"after the first window ({span} rows) and before the last row "
+                            f"({n})", row=n)
+        c2 = args.from_row
+        c1 = min(c1, c2)
     h0 = head_cut(x, recipe.drop_head, c1)
     if not recipe.validation:
         c1 = c2  # no validation part: train on everything before the test part
+    elif not h0 < c1 < c2:
+        raise DataError(args.data, f"--validation: no room for a validation part before the "
+                        f"test part at row {c2}", row=c2)
     gate_setting = recipe.stance_min
     recipe.stance_min = stance_gate(gate_setting, x[h0:c1])  # N or None, for all three fits
+    ref_n = drift_ref(x[h0:c1])
+    theta = drift_state(x, recipe, ref_n)  # the thermal state from the first row, or None
+    # With --from-row the test windows reach back before the cut (the state runs from the
+    # first row); only rows from the cut on are scored.
+    test_start = max(c2 - span, 0) if args.from_row is not None else c2
     seg = {
         "train": split_by_runs([(h0, c1)], runs),
         "val": split_by_runs([(c1, c2)], runs),
-        "test": split_by_runs([(c2, n)], runs),
+        "test": split_by_runs([(test_start, n)], runs),
     }
     w = {k: windows(x, y, s, recipe.count, interval) for k, s in seg.items()}
+
+    def th(rows: np.ndarray) -> np.ndarray | None:
+        return None if theta is None else theta[rows]
+
+    def pair(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        return None if theta is None else (theta[a], theta[b])
     for k, (wk, _, _) in w.items():
         if len(wk) == 0 and (k != "val" or recipe.validation):
             raise DataError(args.data, f"the contiguous {k} part is too short for one window",
@@ -209,41 +247,52 @@ def run(args: argparse.Namespace) -> int:
     metrics: dict = {"data": str(args.data), "rows": n, "stage1_engine": engine,
                      "recipe": recipe.to_dict(), "paper_mse": PAPER_MSE if paper else None,
                      "cuts": {"train_start": h0, "val_start": c1, "test_start": c2},
+                     "from_row": args.from_row,
                      "stance_gate": {"setting": gate_setting, "n": recipe.stance_min}}
     # 1. contiguous split: train | (validation for early stopping) | test
-    wtr, ttr, _ = w["train"]
-    wva, tva, _ = w["val"]
+    wtr, ttr, rtr = w["train"]
+    wva, tva, rva = w["val"]
     wte, tte, rte = w["test"]
-    m_c, hists_c, secs_c = train_bridge(wtr, ttr, wva, tva, recipe, args.jobs, bar)
+    m_c, hists_c, secs_c = train_bridge(wtr, ttr, wva, tva, recipe, args.jobs, bar,
+                                        pair(rtr, rva), ref_n)
     gate = recipe.stance_min
-    s_te, p_te = evaluate_windows(m_c, wte, tte, gate)
-    metrics["contiguous"] = {"test": s_te, "train": evaluate_windows(m_c, wtr, ttr, gate)[0],
+    s_te, p_te = evaluate_windows(m_c, wte, tte, gate, th(rte))
+    metrics["contiguous"] = {"test": s_te,
+                             "train": evaluate_windows(m_c, wtr, ttr, gate, th(rtr))[0],
                              "naive_test": _naive(wte, tte), "seconds": secs_c,
                              "train_rows": int(len(wtr)), "val_rows": int(len(wva)),
                              "best_epochs": [h["best_epoch"] for h in hists_c]}
     if len(wva):
-        metrics["contiguous"]["val"] = evaluate_windows(m_c, wva, tva, gate)[0]
+        metrics["contiguous"]["val"] = evaluate_windows(m_c, wva, tva, gate, th(rva))[0]
+    if m_c.drift is not None:
+        metrics["contiguous"]["drift"] = _drift_summary(m_c.drift, plain_line_gain(wtr, ttr))
     # 2. random row split (the paper's setting; leaks neighbouring windows)
     if not args.no_random:
-        wall, tall, _ = windows(x, y, split_by_runs([(h0, n)], runs), recipe.count,
-                                 interval)
+        wall, tall, rall = windows(x, y, split_by_runs([(h0, n)], runs), recipe.count,
+                                   interval)
         i_tr, i_va, i_te = random_split(len(wall), recipe.seed)
         if not recipe.validation:
             i_tr, i_va = np.concatenate([i_tr, i_va]), i_va[:0]
         m_r, hists_r, secs_r = train_bridge(wall[i_tr], tall[i_tr], wall[i_va], tall[i_va],
-                                            recipe, args.jobs, bar)
-        metrics["random"] = {"test": evaluate_windows(m_r, wall[i_te], tall[i_te], gate)[0],
+                                            recipe, args.jobs, bar,
+                                            pair(rall[i_tr], rall[i_va]), ref_n)
+        metrics["random"] = {"test": evaluate_windows(m_r, wall[i_te], tall[i_te], gate,
+                                                      th(rall[i_te]))[0],
                              "seconds": secs_r, "train_rows": int(len(i_tr)),
                              "best_epochs": [h["best_epoch"] for h in hists_r]}
     # 3. deployed bridge: all rows (with --validation: all but the validation part)
-    w_fin = windows(x, y, seg["train"] + seg["test"], recipe.count, interval)
-    m_f, hists_f, secs_f = train_bridge(w_fin[0], w_fin[1], wva, tva, recipe, args.jobs, bar)
+    fin_segments = seg["train"] + split_by_runs([(c2, n)], runs)
+    w_fin = windows(x, y, fin_segments, recipe.count, interval)
+    m_f, hists_f, secs_f = train_bridge(w_fin[0], w_fin[1], wva, tva, recipe, args.jobs, bar,
+                                        pair(w_fin[2], rva), ref_n)
     bar.close()
     metrics["final"] = {"seconds": secs_f, "train_rows": int(len(w_fin[0])),
                         "architecture": describe(m_f),
                         "members": recipe.ensemble,
                         "member_architecture": f"{recipe.count}-{'-'.join(map(str, recipe.hidden))}-1",
                         "skip": recipe.skip,
+                        "drift": (None if m_f.drift is None
+                                  else _drift_summary(m_f.drift, plain_line_gain(*w_fin[:2]))),
                         "best_epochs": [h["best_epoch"] for h in hists_f]}
     metrics["seconds"] = secs_c + secs_f + metrics.get("random", {}).get("seconds", 0.0)
     info = {"kind": "bridge", "data": str(args.data), "recipe": recipe.to_dict(),
@@ -251,6 +300,7 @@ def run(args: argparse.Namespace) -> int:
             "source": "An & Lee, PeerJ CS 2023 (data DOI 10.5281/zenodo.8219866)"}
     deployed = to_format(m_f)
     deployed.stance_min = gate
+    deployed.drift = m_f.drift
     model_path = weights.save_model(
         out / "bridge.safetensors", bridge=deployed,
         bridge_features={"count": recipe.count, "interval_ms": interval, "period_ms": 1},
@@ -275,6 +325,18 @@ def run(args: argparse.Namespace) -> int:
                   f"reads it, an RMSE in N in the paper's abstract)")
         print(f"wrote {model_path} ({describe(m_f)}), {out / 'metrics.json'}, {plot}")
     return 0
+
+
+def plain_line_gain(w: np.ndarray, t: np.ndarray) -> float:
+    """The plain line's gain of the measured force on the newest stage-1 value (N/N)."""
+    from grf_train.bridge import fit_line
+
+    return fit_line(w, t)[0] if len(w) else float("nan")
+
+
+def _drift_summary(d: object, line_gain: float) -> dict:
+    """The fitted drift's parameters and what they would mean for a motor."""
+    return {**d.to_json(), "physical": d.physical(line_gain)}
 
 
 def _naive(w: np.ndarray, t: np.ndarray) -> dict:
