@@ -409,7 +409,8 @@ def through_bridge(cols: dict[str, np.ndarray], g: np.ndarray, dt: float, fit: n
 
 
 def plot(out: Path, dt: float, g: np.ndarray, before: np.ndarray, after: np.ndarray,
-         fit: np.ndarray, held: np.ndarray, effect: str) -> str:
+         fit: np.ndarray, held: np.ndarray, effect: str,
+         base: str = "gain and offset") -> str:
     """Residual against time, 1 s means, before (static gain and offset) and after the drift;
     the fit / held-out split marked. Returns the file name."""
     from grf_train.closeloop.plots import _save, plt
@@ -420,7 +421,7 @@ def plot(out: Path, dt: float, g: np.ndarray, before: np.ndarray, after: np.ndar
     rows = (fit | held)[: nb * bl].reshape(nb, bl)
     t = (np.arange(nb) + 0.5) * bl * dt
     fig, ax = plt.subplots(figsize=(10, 4))
-    for lab, p in (("before (gain and offset)", before), (f"after ({effect})", after)):
+    for lab, p in ((f"before ({base})", before), (f"after ({base} + {effect})", after)):
         r = (g - p)[: nb * bl].reshape(nb, bl)
         m = np.where(rows.sum(1) > 0, (r * rows).sum(1) / np.maximum(rows.sum(1), 1), np.nan)
         ax.plot(t, m, marker=".", lw=0.8, label=lab)
@@ -472,7 +473,8 @@ def section(cols: dict[str, np.ndarray], est: np.ndarray, g: np.ndarray, dt: flo
             p = r["params"]
             r["physical"] = physical({"gain": p["gain"], "thermal_gain": p["drift_gain"]}, p["tau_s"])
         r["verdict"] = bridge_verdict(r)
-    r["plot"] = plot(out, dt, g, before, after, fit, held, r["effect"])
+    r["plot"] = plot(out, dt, g, before, after, fit, held, r["effect"],
+                     "bridge" if bridge else "gain and offset")
     return r
 
 
