@@ -507,6 +507,14 @@ def bridge_verdict(r: dict) -> str:
             f"Remains: {a:.3f} N RMSE; the drift explains a share of the bridge's error, not most of it.")
 
 
+def decision_note(d: dict) -> str:
+    """A clause for the report's one-line decision naming the drift (empty for none)."""
+    if d.get("effect", "none") == "none":
+        return ""
+    ps = ", ".join(f"{k}={v:.4g}" for k, v in d["params"].items() if isinstance(v, float))
+    return f"; drift over time: {d['effect']} ({ps})"
+
+
 def markdown(d: dict) -> list[str]:
     """The report.md lines of a ``drift`` section."""
     lines = ["## Drift over time (fit early, scored later)", "", f"**{d['effect']}**: {d['verdict']}", "",

@@ -267,6 +267,7 @@ def run_estimate(cols: dict, dt: float, out: Path, fit_fraction: float = 2.0 / 3
     figs.append(drift_report["plot"])
     decision = "none significant" if not effects else ", ".join(
         f"{e['name']} (" + ", ".join(f"{k}={v:.4g}" for k, v in e["params"].items()) + ")" for e in effects)
+    decision += slow_drift.decision_note(drift_report)
     material = _material(st_b, st_a)
     unexplained = ("Remains: " if material else "nothing material: ") + describe(st_a, "estimate")
     notes = [
