@@ -115,7 +115,13 @@ def compare(path: Path, references: Mapping[str, Reference], rows: int = CHECK_R
             y = y.astype(np.float32).astype(np.float64)
             x = weights.bridge_features(y, bridge_features)
             got = np.asarray(est.bridge_series(y), dtype=np.float64)
-        want = _run_reference(ref, x)
+        if stage == "bridge" and getattr(ref, "drift", None) is not None:
+            # a bridge with a drift correction: the reference runs its run-time state too
+            from grf_train.engine import torch_bridge_series
+
+            want = torch_bridge_series(ref, dict(bridge_features or weights.BRIDGE_FEATURES), y)
+        else:
+            want = _run_reference(ref, x)
         diff = np.abs(got - want)
         diff[~np.isfinite(diff)] = np.inf
         out[f"{stage}_max_abs_diff"] = float(np.max(diff))

@@ -402,6 +402,12 @@ def run_joint(cols: dict[str, np.ndarray] | list[dict[str, np.ndarray]], dt: flo
 
     # --- plots -----------------------------------------------------------------------------------
     figs = plots.joint_plots(out, dt, held, grf, bj, bm, fj, fm, dec) if held.any() else []
+    from grf_train.closeloop import drift as slow_drift  # time-varying effects over a log
+
+    drift_report = (slow_drift.section(logs[k0], fj, grf, dt, fitm, held, out, opts.bootstrap)
+                    if held.any() else None)
+    if drift_report is not None and drift_report.get("plot"):
+        figs.append(drift_report["plot"])
 
     n = sum(pt.n for pt in att.parts)
     pt0 = att.parts[k0]
@@ -434,6 +440,7 @@ def run_joint(cols: dict[str, np.ndarray] | list[dict[str, np.ndarray]], dt: flo
         "n_eff": dec.n_eff,
         "resim": resim,
         "plots": figs,
+        "drift": drift_report,
         "timing": {"analysis_s": analysis_s, "retrain_s": (retrain_info or {}).get("seconds"),
                    "total_s": time.perf_counter() - t0},
         "retrain": retrain_info,
