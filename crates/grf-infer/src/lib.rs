@@ -7,6 +7,7 @@
 //! - [`ModelFile`]: the loader (typed [`LoadError`]s, never panics on bad bytes).
 //! - [`TwoStageEstimator`]: stage 1 on joint-state histories plus the optional Sim2Real bridge,
 //!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules.
+//! - [`capi`]: the C ABI (`libgrf_infer.so` / `.a`, header `include/grf_infer.h`).
 //! - [`bench`](mod@bench): timing helpers for any [`GrfEstimator`]; [`alloc_probe`]: the
 //!   per-thread allocation count behind the no-allocation tests; [`report`]: the command-line
 //!   tools' error reports.
@@ -16,6 +17,7 @@
 pub mod act;
 pub mod alloc_probe;
 pub mod bench;
+pub mod capi;
 pub mod error;
 pub mod estimate;
 pub mod features;

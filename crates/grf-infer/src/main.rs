@@ -16,6 +16,7 @@ use serde_json::json;
 #[command(
     name = "grf-infer",
     version,
+    propagate_version = true,
     about = "Two-stage GRF estimator: benchmarks and model inspection"
 )]
 struct Cli {
