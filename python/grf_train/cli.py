@@ -31,11 +31,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def version_text(prog: str = "grf-train") -> str:
+    """``grf-train 0.1.0`` (the package version, as ``--version`` prints it)."""
+    from grf_train import __version__
+
+    return f"{prog} {__version__}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="grf-train",
         description="Sensorless GRF estimation: simulate, train, export, evaluate, close the loop.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -44,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-V", "--version"):
+        print(version_text())
+        return 0
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         parser = build_parser()
         if argv and argv[0] not in ("-h", "--help"):
@@ -55,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     module = importlib.import_module(COMMANDS[name][0])
     parser = argparse.ArgumentParser(prog=f"grf-train {name}", description=module.HELP)
+    parser.add_argument("--version", action="version", version=version_text())
     module.add_arguments(parser)
     args = parser.parse_args(rest)
     try:

@@ -141,51 +141,45 @@ def read_csv(path: str | Path, expected_columns: int | None = None,
     return Table(str(path), names, values)
 
 
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a measured log (``.csv`` or ``.npz``) into columns; checks the required columns."""
+class LogError(DataError):
+    """A measured log the Rust reader (``leg-log``) refused; its message names the file, row and
+    column already."""
+
+    def __init__(self, path: str | Path, text: str) -> None:
+        ValueError.__init__(self, text)
+        self.path, self.row, self.column = str(path), None, None
+
+
+def read_log(path: str | Path, period: float | None = PERIOD_MS / 1000.0) -> dict[str, np.ndarray]:
+    """Read a measured log (``.csv`` or ``.npz``) into columns, through the one reader Rust and
+    Python share (``grf_rs.read_log``, crate ``leg-log``): the required columns present and
+    finite, optional ones finite or NaN (an empty CSV cell is NaN), and ``t`` stepping by
+    ``period`` (s; the robot's control period, ``None``: not checked). pandas' ``to_csv`` with
+    its index, quoted headers and a BOM are read; a bad file raises :class:`LogError`."""
+    import grf_rs
+
     path = Path(path)
     if not path.exists():
         raise DataError(path, "no such file")
-    if path.suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                cols = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
-        except (OSError, ValueError) as exc:
-            raise DataError(path, f"unreadable npz ({exc})") from exc
-        for name in LOG_COLUMNS:
-            if name not in cols:
-                raise DataError(path, f"missing column {name!r}", column=name)
-        n = len(cols["t"])
-        for name, v in cols.items():
-            if v.shape != (n,):
-                raise DataError(path, f"column has shape {v.shape}, expected ({n},)",
-                                column=repr(name))
-            bad = ~np.isfinite(v) if name in LOG_COLUMNS else np.isinf(v)
-            if bad.any():
-                raise DataError(path, f"non-finite value {float(v[bad][0])}",
-                                row=int(np.flatnonzero(bad)[0]) + 1, column=repr(name))
-        return cols
-    table = read_csv(path, allow_nan=True)
-    if table.names is None:
-        raise DataError(path, "no header row; a measured log starts with "
-                        + ",".join(LOG_COLUMNS))
-    for k, name in enumerate(LOG_COLUMNS):
-        if name not in table.names:
-            hint = ("; a two-column estimate log is headed stage1,grf or estimate,grf"
-                    if len(table.names) == 2 else "")
-            raise DataError(path, f"missing column {name!r} (header: {','.join(table.names)})"
-                            + hint, column=name)
-        if table.names.index(name) != k:
-            raise DataError(path, f"column {name!r} at position {table.names.index(name) + 1}, "
-                            f"expected {k + 1}", column=name)
-    # Required columns strictly finite; optional ones may hold NaN ("no value"), not infinities.
-    for j, name in enumerate(table.names):
-        v = table.values[:, j]
-        bad = ~np.isfinite(v) if name in LOG_COLUMNS else np.isinf(v)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise DataError(path, f"non-finite value {float(v[i])}", row=i + 1, column=repr(name))
-    return {name: table.values[:, j].copy() for j, name in enumerate(table.names)}
+    try:
+        cols = grf_rs.read_log(str(path), period=period)
+    except OSError as exc:
+        raise LogError(path, str(exc)) from None
+    except ValueError as exc:
+        text = str(exc)
+        names = _header_names(path)
+        if names is not None and len(names) == 2 and "missing required column" in text:
+            text += "; a two-column estimate log is headed stage1,grf or estimate,grf"
+        raise LogError(path, text) from None
+    return {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
+
+
+def _header_names(path: Path) -> list[str] | None:
+    if path.suffix != ".csv":
+        return None
+    with path.open(errors="replace") as f:
+        first = f.readline()
+    return [c.strip() for c in next(csv.reader([first]), [])] if first.strip() else None
 
 
 def detect_kind(path: str | Path) -> str:

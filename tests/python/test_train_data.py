@@ -56,10 +56,10 @@ def test_bridge_windows_oldest_first() -> None:
     [
         ("", "empty file"),
         (HEADER + "\n", "no data rows"),
-        ("t,q1,q2,dq1,dq2,tau1,grf\n0,0,0,0,0,0,0\n", "missing column 'tau2'"),
+        ("t,q1,q2,dq1,dq2,tau1,grf\n0,0,0,0,0,0,0\n", "missing required column(s) tau2"),
         (HEADER + "\n0,0,0,0,0,0,0,1\n0,0,0,0,0,0,0\n", "row 2"),
-        (HEADER + "\n0,0,0,0,0,0,0,1\n0,0,abc,0,0,0,0,1\n", "row 2, column 'q2'"),
-        (HEADER + "\n0,0,0,0,0,0,0,1\n0,0,0,nan,0,0,0,1\n", "row 2, column 'dq1'"),
+        (HEADER + "\n0,0,0,0,0,0,0,1\n0,0,abc,0,0,0,0,1\n", "row 2, column `q2`"),
+        (HEADER + "\n0,0,0,0,0,0,0,1\n0,0,0,nan,0,0,0,1\n", "row 2, column `dq1`"),
         (HEADER + "\n0,0,0,0,0,0,0,1,9\n", "row 1"),
     ],
 )
@@ -127,7 +127,7 @@ def test_cli_bad_input_one_error_nothing_written(tmp_path: Path,
     rc = cli.main(["train-stage1", "--data", str(bad), "--out", str(out), "--quick"])
     assert rc == 1
     err = capsys.readouterr().err
-    assert "row 51, column 'dq2'" in err and str(bad) in err
+    assert "row 51, column `dq2`" in err and str(bad) in err
     assert not out.exists() or not any(out.iterdir())
     s2r = tmp_path / "short.csv"
     s2r.write_text("1,2\n" * 100)

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use grf_infer::{
     BridgeNet, GrfEstimator, Isa, JointState, LoadError, ModelFile, TwoStageEstimator,
 };
-use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayLike2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -67,12 +67,19 @@ impl PyEstimator {
     }
 }
 
+/// A 1-D array-like (float32/float64/integer array, list, CPU tensor) as f64 values.
+type AnyArray1<'py> = PyArrayLike1<'py, f64, AllowTypeChange>;
+/// A 2-D array-like (float32/float64/integer array, nested list, CPU tensor) as f64 values.
+type AnyArray2<'py> = PyArrayLike2<'py, f64, AllowTypeChange>;
+
 fn column_from(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
-    if let Ok(a) = obj.extract::<PyReadonlyArray1<'_, f64>>() {
-        return Ok(a.as_array().iter().copied().collect());
-    }
-    obj.extract::<Vec<f64>>()
-        .map_err(|_| PyValueError::new_err(format!("column {name}: expected a 1-D float array")))
+    obj.extract::<AnyArray1<'_>>()
+        .map(|a| a.as_array().iter().copied().collect())
+        .map_err(|_| {
+            PyValueError::new_err(format!(
+                "column {name}: expected a 1-D numeric array (numpy array, list or CPU tensor)"
+            ))
+        })
 }
 
 #[pymethods]
@@ -187,7 +194,21 @@ impl PyEstimator {
                 *o = column_from(&item, name)?;
             }
             out
-        } else if let Ok(a) = data.extract::<PyReadonlyArray2<'_, f64>>() {
+        } else if let Ok(p) = data.extract::<PathBuf>() {
+            let period = self.two()?.stage1().features.period_ms as f64 * 1e-3;
+            let log = leg_log::read_checked(&p, &COLUMNS, Some(period))
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            let mut out: [Vec<f64>; 6] = Default::default();
+            for (o, name) in out.iter_mut().zip(COLUMNS) {
+                *o = log
+                    .column(name)
+                    .ok_or_else(|| {
+                        PyValueError::new_err(format!("{}: no column {name}", p.display()))
+                    })?
+                    .to_vec();
+            }
+            out
+        } else if let Ok(a) = data.extract::<AnyArray2<'_>>() {
             let shape = a.shape();
             if shape[1] < 6 {
                 return Err(PyValueError::new_err(format!(
@@ -201,22 +222,9 @@ impl PyEstimator {
                 *o = v.column(j).iter().copied().collect();
             }
             out
-        } else if let Ok(p) = data.extract::<PathBuf>() {
-            let log = leg_log::read_with(&p, &COLUMNS)
-                .map_err(|e| PyValueError::new_err(e.to_string()))?;
-            let mut out: [Vec<f64>; 6] = Default::default();
-            for (o, name) in out.iter_mut().zip(COLUMNS) {
-                *o = log
-                    .column(name)
-                    .ok_or_else(|| {
-                        PyValueError::new_err(format!("{}: no column {name}", p.display()))
-                    })?
-                    .to_vec();
-            }
-            out
         } else {
             return Err(PyValueError::new_err(
-                "estimate_log: expected a measured-log path, a dict of columns or a float64 array [n, >=6]",
+                "estimate_log: expected a measured-log path, a dict of columns or a numeric array [n, >=6]",
             ));
         };
         let est = self.run_columns(cols)?;
@@ -241,11 +249,12 @@ impl PyEstimator {
     }
 
     /// Stage 1 on precomputed feature rows `[n, n_inputs]` (e.g. the first 14 columns of the
-    /// authors' RaiSim CSV); returns `[n]` (NaN for rows with non-finite values).
+    /// authors' RaiSim CSV; float32/float64 arrays, nested lists or CPU tensors); returns `[n]`
+    /// (NaN for rows with non-finite values).
     fn stage1_rows<'py>(
         &mut self,
         py: Python<'py>,
-        rows: PyReadonlyArray2<'py, f64>,
+        rows: AnyArray2<'py>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let shape = rows.shape();
         let (n, k) = (shape[0], shape[1]);
@@ -260,11 +269,12 @@ impl PyEstimator {
     }
 
     /// The bridge alone on a 1-D series of stage-1 outputs, one per tick (e.g. column 1 of the
-    /// paper's Sim2Real CSV); histories pre-filled with the first value.
+    /// paper's Sim2Real CSV; a float32/float64 array, list or CPU tensor); histories pre-filled
+    /// with the first value.
     fn bridge_series<'py>(
         &mut self,
         py: Python<'py>,
-        y: PyReadonlyArray1<'py, f64>,
+        y: AnyArray1<'py>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let y: Vec<f64> = y.as_array().iter().copied().collect();
         let path = self.path.clone();

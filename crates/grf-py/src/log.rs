@@ -51,21 +51,24 @@ pub fn dict_to_log(columns: &Bound<'_, PyDict>) -> PyResult<Log> {
 /// Read a measured log (`.csv` or `.npz`) into `{column: float64 array}`.
 ///
 /// `required` lists the columns that must be present; by default the measured-log columns
-/// `t,q1,q2,dq1,dq2,tau1,tau2,grf`; pass `[]` to read any log.
+/// `t,q1,q2,dq1,dq2,tau1,tau2,grf`; pass `[]` to read any log. `period` (s, default 0.001): a
+/// `t` column must step by it (the robot's control period), or the file is refused naming the
+/// row; `None` skips that check.
 #[pyfunction]
-#[pyo3(signature = (path, required = None))]
+#[pyo3(signature = (path, required = None, period = Some(leg_log::PERIOD)))]
 fn read_log<'py>(
     py: Python<'py>,
     path: std::path::PathBuf,
     required: Option<Vec<String>>,
+    period: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let log = py
-        .detach(move || match &required {
-            None => leg_log::read(&path),
-            Some(names) => {
-                let names: Vec<&str> = names.iter().map(String::as_str).collect();
-                leg_log::read_with(&path, &names)
-            }
+        .detach(move || {
+            let names: Vec<&str> = match &required {
+                None => leg_log::REQUIRED.to_vec(),
+                Some(names) => names.iter().map(String::as_str).collect(),
+            };
+            leg_log::read_checked(&path, &names, period)
         })
         .map_err(log_err)?;
     log_to_dict(py, log)

@@ -12,6 +12,7 @@ use leg_driver::export::export_csv;
 #[command(
     name = "leg-driver",
     version,
+    propagate_version = true,
     about = "CAN motor driver and 1 kHz PD loop with the GRF estimator inside, for the 2-DoF leg (or its simulator)"
 )]
 struct Cli {

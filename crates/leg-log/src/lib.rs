@@ -7,7 +7,9 @@
 //!
 //! File formats by extension:
 //! - `.csv`: a header row of column names, then one row per sample, comma separated. Floats are
-//!   written in shortest round-trip form, so a write-read cycle is exact.
+//!   written in shortest round-trip form, so a write-read cycle is exact. Read with the `csv`
+//!   crate: quoted headers, a BOM, CRLF and pandas' `to_csv` index column are accepted, an empty
+//!   cell is NaN (see [`parse_csv`]).
 //! - `.npz`: a NumPy zip archive (uncompressed, as `numpy.savez` writes) with one 1-D float64
 //!   array per column, same names (`numpy.load(path)["grf"]`). Reading also accepts float32 and
 //!   integer arrays (converted to f64).
@@ -16,7 +18,8 @@
 //! to replace an existing file unless asked. Errors name the file, the 1-based data row and the
 //! column. Every cell of a [`REQUIRED`] column must be a finite number; optional columns may
 //! also hold NaN (`nan` in CSV: "no value", e.g. a driver's `stage1`/`bridged` without a model),
-//! but never an infinity.
+//! but never an infinity. The time `t` must step by the control period ([`PERIOD`] unless the
+//! reader is told another, [`read_checked`]); a file that breaks that is refused naming the row.
 
 use std::fmt::Write as _;
 use std::fs::File;
@@ -276,6 +279,54 @@ impl Log {
     }
 }
 
+impl Log {
+    /// Check the time column `t` (s): every step from one row to the next within half a period
+    /// of `period` (s, > 0), so strictly increasing at the control period. Errors name the row
+    /// and say what the step looks like (milliseconds, another rate, a gap). A log without `t`
+    /// passes.
+    pub fn check_time(&self, period: f64, path: &str) -> Result<(), LogError> {
+        let Some(t) = self.column("t") else {
+            return Ok(());
+        };
+        if !(period.is_finite() && period > 0.0) {
+            return Err(LogError::Invalid(format!(
+                "control period {period} s: must be a positive number"
+            )));
+        }
+        for (i, w) in t.windows(2).enumerate() {
+            let dt = w[1] - w[0];
+            if (dt - period).abs() <= 0.5 * period {
+                continue;
+            }
+            let hint = if dt <= 0.0 {
+                "time does not increase".to_string()
+            } else if (dt / (1000.0 * period) - 1.0).abs() < 0.5 {
+                "t looks like milliseconds; a log's t is in seconds".to_string()
+            } else if dt > period && (dt / period - (dt / period).round()).abs() < 0.1 {
+                format!(
+                    "a gap of {} periods (dropped samples, or another rate)",
+                    (dt / period).round()
+                )
+            } else {
+                format!("a rate of {:.4} Hz", 1.0 / dt)
+            };
+            return Err(LogError::Cell {
+                path: path.to_string(),
+                row: i + 2,
+                column: "t".into(),
+                reason: format!(
+                    "t goes from {} to {} s, a step of {dt:.6} s where the control period is                      {period} s ({hint})",
+                    w[0], w[1]
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The control period a log's `t` is checked against by default, s (the format's 1 kHz).
+pub const PERIOD: f64 = 0.001;
+
 /// True when `name` is one of the [`REQUIRED`] columns.
 pub fn is_required(name: &str) -> bool {
     REQUIRED.contains(&name)
@@ -329,13 +380,25 @@ impl Format {
 }
 
 /// Read a measured log (`.csv` or `.npz`) and check that it has the [`REQUIRED`] columns, with
-/// only finite cells in them (optional columns may hold NaN).
+/// only finite cells in them (optional columns may hold NaN), and its time `t` at [`PERIOD`]
+/// (see [`Log::check_time`]).
 pub fn read(path: impl AsRef<Path>) -> Result<Log, LogError> {
     read_with(path, &REQUIRED)
 }
 
-/// Read a log (`.csv` or `.npz`) that must have the columns in `required` (may be empty).
+/// Read a log (`.csv` or `.npz`) that must have the columns in `required` (may be empty); a `t`
+/// column, when present, is checked at [`PERIOD`].
 pub fn read_with(path: impl AsRef<Path>, required: &[&str]) -> Result<Log, LogError> {
+    read_checked(path, required, Some(PERIOD))
+}
+
+/// Read a log (`.csv` or `.npz`) that must have the columns in `required`; with `period` (s)
+/// a `t` column, when present, must step by it ([`Log::check_time`]), `None` skips that check.
+pub fn read_checked(
+    path: impl AsRef<Path>,
+    required: &[&str],
+    period: Option<f64>,
+) -> Result<Log, LogError> {
     let path = path.as_ref();
     let shown = path.display().to_string();
     let log = match Format::of(path)? {
@@ -353,101 +416,139 @@ pub fn read_with(path: impl AsRef<Path>, required: &[&str]) -> Result<Log, LogEr
         Format::Npz => npz::read(path, &shown)?,
     };
     log.require(required, &shown)?;
+    if let Some(p) = period
+        && log.index("t").is_some()
+    {
+        log.check_time(p, &shown)?;
+    }
     Ok(log)
 }
 
 /// Parse CSV text with a header row into a log; `path` names the source in errors.
+///
+/// Read with the `csv` crate, so what common data tools write is accepted: quoted headers and
+/// cells, CRLF line ends, a UTF-8 byte-order mark, surrounding spaces, and pandas'
+/// `DataFrame.to_csv` with its index (a first column whose header is empty is the index and is
+/// dropped). An empty cell is NaN ("no value"), allowed in optional columns only. A file
+/// separated by `;`, tabs or `|` is refused naming the separator.
 pub fn parse_csv(text: &str, path: &str) -> Result<Log, LogError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut lines = text.split('\n').map(|l| l.strip_suffix('\r').unwrap_or(l));
-    let header = lines.next().unwrap_or("");
-    if header.trim().is_empty() {
-        return Err(LogError::Format {
-            path: path.to_string(),
-            reason: "empty file (expected a header row such as t,q1,q2,dq1,dq2,tau1,tau2,grf)"
-                .into(),
-        });
+    let format_err = |reason: String| LogError::Format {
+        path: path.to_string(),
+        reason,
+    };
+    if text.trim().is_empty() {
+        return Err(format_err(
+            "empty file (expected a header row such as t,q1,q2,dq1,dq2,tau1,tau2,grf)".into(),
+        ));
     }
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let header = reader
+        .headers()
+        .map_err(|e| format_err(format!("unreadable header row: {e}")))?
+        .clone();
+    let names: Vec<&str> = header.iter().collect();
     if names.iter().all(|n| n.parse::<f64>().is_ok()) {
-        return Err(LogError::Format {
-            path: path.to_string(),
-            reason: format!(
-                "no header row (the first line is numeric); expected column names such as {}",
-                REQUIRED.join(",")
-            ),
-        });
+        return Err(format_err(format!(
+            "no header row (the first line is numeric); expected column names such as {}",
+            REQUIRED.join(",")
+        )));
     }
-    for (k, n) in names.iter().enumerate() {
-        if n.is_empty() || n.contains('"') {
-            return Err(LogError::Format {
-                path: path.to_string(),
-                reason: format!("header column {} has a bad name `{n}`", k + 1),
-            });
+    if names.len() == 1 {
+        for (sep, shown) in [(';', "`;`"), ('\t', "tabs"), ('|', "`|`")] {
+            if names[0].contains(sep) {
+                return Err(format_err(format!(
+                    "the header is one column `{}`: the file is separated by {shown}, a log by \
+                     commas (`,`)",
+                    names[0]
+                )));
+            }
         }
-        if names[..k].contains(n) {
-            return Err(LogError::Format {
-                path: path.to_string(),
-                reason: format!("duplicate column `{n}` in the header"),
-            });
+    }
+    // pandas' DataFrame.to_csv writes its index as a first column with an empty header.
+    let skip = usize::from(names.len() > 1 && names[0].is_empty());
+    let kept = &names[skip..];
+    for (k, n) in kept.iter().enumerate() {
+        if n.is_empty() || n.contains('"') {
+            return Err(format_err(format!(
+                "header column {} has a bad name `{n}`",
+                k + skip + 1
+            )));
+        }
+        if kept[..k].contains(n) {
+            return Err(format_err(format!("duplicate column `{n}` in the header")));
         }
     }
     let width = names.len();
-    let required: Vec<bool> = names.iter().map(|n| is_required(n)).collect();
+    let required: Vec<bool> = kept.iter().map(|n| is_required(n)).collect();
     let rows_hint = text.len() / (width * 10).max(1);
-    let mut columns: Vec<Vec<f64>> = (0..width).map(|_| Vec::with_capacity(rows_hint)).collect();
-    let body: Vec<&str> = lines.collect();
-    // Trailing empty lines (a final newline) are not rows.
-    let end = body
-        .iter()
-        .rposition(|l| !l.trim().is_empty())
-        .map_or(0, |i| i + 1);
-    for (i, line) in body[..end].iter().enumerate() {
-        let row = i + 1;
-        let mut n = 0;
-        for (k, cell) in line.split(',').enumerate() {
-            if k >= width {
-                return Err(ragged(path, row, line, width));
+    let mut columns: Vec<Vec<f64>> = (0..kept.len())
+        .map(|_| Vec::with_capacity(rows_hint))
+        .collect();
+    let mut record = csv::StringRecord::new();
+    let mut row = 0;
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => {
+                return Err(LogError::Row {
+                    path: path.to_string(),
+                    row: row + 1,
+                    reason: format!("unreadable: {e}"),
+                });
             }
-            let v: f64 = cell.trim().parse().map_err(|_| LogError::Cell {
+        }
+        // A line of only spaces (e.g. a trailing one) is not a row.
+        if record.len() == 1 && record[0].is_empty() {
+            continue;
+        }
+        row += 1;
+        if record.len() != width {
+            return Err(LogError::Row {
                 path: path.to_string(),
                 row,
-                column: names[k].to_string(),
-                reason: format!("`{}` is not a number", cell.trim()),
-            })?;
+                reason: format!("{} cells, the header has {width} columns", record.len()),
+            });
+        }
+        for (k, cell) in record.iter().skip(skip).enumerate() {
+            let v = if cell.is_empty() {
+                if required[k] {
+                    return Err(LogError::Cell {
+                        path: path.to_string(),
+                        row,
+                        column: kept[k].to_string(),
+                        reason: "empty cell (a required column needs a finite number)".into(),
+                    });
+                }
+                f64::NAN
+            } else {
+                cell.parse().map_err(|_| LogError::Cell {
+                    path: path.to_string(),
+                    row,
+                    column: kept[k].to_string(),
+                    reason: format!("`{cell}` is not a number"),
+                })?
+            };
             if !cell_ok(required[k], v) {
-                return Err(cell_not_allowed(path, row, names[k], v));
+                return Err(cell_not_allowed(path, row, kept[k], v));
             }
             columns[k].push(v);
-            n += 1;
-        }
-        if n != width {
-            return Err(ragged(path, row, line, width));
         }
     }
-    if end == 0 {
-        return Err(LogError::Format {
-            path: path.to_string(),
-            reason: "no data rows after the header".into(),
-        });
+    if columns.first().is_none_or(Vec::is_empty) {
+        return Err(format_err("no data rows after the header".into()));
     }
-    Log::from_columns(names.iter().map(|n| n.to_string()).zip(columns)).map_err(|e| {
+    Log::from_columns(kept.iter().map(|n| n.to_string()).zip(columns)).map_err(|e| {
         LogError::Format {
             path: path.to_string(),
             reason: e.to_string(),
         }
     })
-}
-
-fn ragged(path: &str, row: usize, line: &str, width: usize) -> LogError {
-    LogError::Row {
-        path: path.to_string(),
-        row,
-        reason: format!(
-            "{} cells, the header has {width} columns",
-            line.split(',').count()
-        ),
-    }
 }
 
 /// Write `log` as CSV text (header, then rows) to any writer.

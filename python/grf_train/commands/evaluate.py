@@ -90,7 +90,7 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
                        "bridge": s, "stage1": s1})
         t = np.arange(len(y))[valid] / 1000.0
         return result, t, y[valid], {"stage 1 (given)": x[valid], "bridge": b[valid]}
-    cols = read_log(data)
+    cols = read_log(data, period=model_period(model))
     out, eng = engine.estimate_log(model, data, cols)
     valid = np.asarray(out["valid"], dtype=bool) & warm_rows(model, cols)
     if not valid.any():
@@ -127,6 +127,15 @@ def evaluate(model: str | Path, data: str | Path, stage1_only: bool = False,
     result.update(result[main])
     result["stage"] = main
     return result, cols["t"][valid], grf[valid], estimates
+
+
+def model_period(model: str | Path) -> float:
+    """The control period the model's features were built at, s (a log's ``t`` must step by it)."""
+    from grf_train import weights
+
+    meta = weights.read_metadata(model)
+    spec = json.loads(meta.get("stage1.features") or meta.get("bridge.features") or "{}")
+    return int(spec.get("period_ms", 1)) / 1000.0
 
 
 def clear_of(events: np.ndarray, back: int, ahead: int = 0) -> np.ndarray:
