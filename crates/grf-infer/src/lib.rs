@@ -8,6 +8,7 @@
 //! - [`TwoStageEstimator`]: stage 1 on joint-state histories plus the optional Sim2Real bridge,
 //!   implementing [`GrfEstimator`]; see [`two_stage`] for warm-up and bad-input rules;
 //!   [`drift`]: the bridge's thermal-drift correction and its run-time state.
+//! - [`capi`]: the C ABI (`libgrf_infer.so` / `.a`, header `include/grf_infer.h`).
 //! - [`bench`](mod@bench): timing helpers for any [`GrfEstimator`]; [`alloc_probe`]: the
 //!   per-thread allocation count behind the no-allocation tests; [`report`]: the command-line
 //!   tools' error reports.
@@ -17,6 +18,7 @@
 pub mod act;
 pub mod alloc_probe;
 pub mod bench;
+pub mod capi;
 pub mod drift;
 pub mod error;
 pub mod estimate;

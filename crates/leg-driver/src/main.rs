@@ -18,6 +18,7 @@ const EXIT_LOG_INCOMPLETE: u8 = 3;
 #[command(
     name = "leg-driver",
     version,
+    propagate_version = true,
     about = "CAN motor driver and 1 kHz PD loop with the GRF estimator inside, for the 2-DoF leg (or its simulator)",
     after_help = "Exit status: 0 success; 1 error (bad configuration, failed start, a run stopped \
 on a fault, a damaged or gapped log refused by export); 2 bad command line; 3 `run` ended but \
