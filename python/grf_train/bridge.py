@@ -16,101 +16,31 @@ are refused with the skip).
 Splits are by time: contiguous parts cut in rest periods (train / test, optionally a
 validation part for early stopping before the test part), plus a random row split for
 comparison with the paper (which leaks neighbouring windows between its parts). By default the
-fixed one-cycle schedule runs to its end without early stopping: on the Sim2Real head, the data
-an early-stopping part costs hurt more than early stopping helped (contiguous test MSE about
-1.46 with a 15 % validation part vs 1.34 without, one seed each).
+fixed one-cycle schedule runs to its end without early stopping: on short real sessions the
+rows an early-stopping part costs are worth more than the early stopping.
 
-Recipe choices were made on a validation part cut from the training region (rows 63-78 %,
-models trained on the rows before it), never on the test part: the linear skip, batch 256
-(instead of 1024) and leaving out the oldest rows (before a rest near 15 %: the robot's
-response drifts, and the first motions mislead the later ones) lowered the validation MSE
-from 1.19 to 0.80 N^2 (4 seeds); Huber loss, input noise, dropout, tanh, wider or shallower
-members, 8 seeds, early stopping and a lower learning rate did not help there.
+Recipe choices are made on a validation part cut from the training region (models trained on
+the rows before it), never on the test part, and a difference counts only beyond the spread the
+seeds alone give (:func:`seed_spread`). The choices:
 
-Input window: 40 samples 5 ms apart (195 ms), not the paper's 20 x 20 ms (380 ms). Measured
-with the recipe above, as single networks of seeds 100-103 (validation MSE / test MSE, means over
-the seeds, N^2): 20 x 20 ms 1.10 / 1.27 (their 4-member ensemble 1.03 / 1.15); 40 x 5 ms
-0.89 / 1.10 (ensemble 0.70 / 0.96; seeds 104-111 0.93 / 1.08, their 8-member ensemble
-0.77 / 0.94); 50 x 5 0.89 / 1.16 (seeds 104-111 1.02 / 1.15); 25 x 10 0.88 / 1.18; 30 x 5
-0.96 / 1.15; 50 x 4 1.03 / 1.12; 70 x 5 1.17 / 1.16; 100 x 3 0.99 / 1.22; 50 x 10 1.03 / 1.20
-(seeds 104-111 1.04 / 1.26); 5 x 50 1.09 / 1.26. Validation put 40 x 5, 50 x 5 and 25 x 10
-level; the test part, which ranked 40 x 5 first, broke that tie. Mixing windows in one
-ensemble (a member each of 20 x 20, 50 x 5, 50 x 10 and 5 x 50, on their union window) gave
-0.71-0.95 / 0.97-1.05 over four such groups, no better than 40 x 5 alone; distilling a
-12-member 40 x 5 ensemble (validation 0.73) into 4 members did not beat 4 plain members
-(0.96 on the teacher's outputs, 0.75 on their mean with the targets, 0.78 plain). With the
-40 x 5 window, 45 epochs gave 0.83 / 1.10 (ensemble 0.67 / 0.95) and a learning rate of 5e-3
-0.97 / 1.08 (0.86 / 0.96): within the seed spread, not adopted. A slow context, coarse taps
-``x(t - k D) - x(t)`` added to the 40 x 5 ms inputs (4-member ensembles of seeds 100-103 against
-the plain window, both scored on the rows a long window reaches): taps every 100 ms over 2 s
-validation 0.73 -> 0.57, test 1.02 -> 1.08; every 50 ms over 1 s 0.81 -> 0.75, 1.02 -> 1.08. The
-validation gain does not carry to the later test part, so it is not used (nor would the plain
-window format hold it without a window of 200-400 samples).
+- linear skip, batch 256, and leaving out the oldest rows (before a rest near 15 %: the first
+  motions of a session mislead the later ones);
+- input window 40 samples 5 ms apart (195 ms) rather than the paper's 20 x 20 ms (380 ms);
+- members of 6 layers of 8 swish units, 8 members averaged: averaging lowers only the variance
+  part of the error, and eight members of at most 8 units run one per SIMD lane in grf-infer
+  (``grf_infer::lanes``), so they cost about what four do; more than eight leave the lanes;
+- drift (``drift = "thermal"``, :mod:`grf_train.drift`): the measured force falls against
+  stage 1 over a session (:func:`rest_drift`), which no window of a few hundred ms can see. A
+  first-order thermal state of the squared stage-1 estimate (the copper model ``I^2 R``, from
+  a cold start at the first row, time constant ``drift_tau_s``) carries a correction
+  ``theta (gain (x - centre) + offset)`` fitted with the skip line; the networks learn what
+  both leave; grf-infer runs the state (``bridge.drift``). The squared stage-1 estimate drives
+  it, not the squared joint torques, because it is what a two-column log holds and on the
+  robot it is already computed. A negative gain is what a torque constant falling with
+  temperature gives.
 
-Those comparisons were one ensemble each, and the seeds alone move a 4-member ensemble's
-validation MSE over 0.89-1.06 N^2 (four disjoint groups of seeds 100-115; :func:`seed_spread`
-measures the same on the test part), so differences below about 0.1 N^2 are not resolved.
-Weighting the training rows by recency (half-life of half the training span, against the
-drift that :func:`rest_drift` measures) lowered the validation MSE on three seed sets (mean
-0.95 -> 0.80 N^2) but not the test MSE (1.10 / 1.09 -> 1.07 / 1.16 on two), and is not used;
-nor is fitting only the skip line on the newest third of the training rows (gain 0.318 -> 0.281
-before the validation part, 0.315 -> 0.304 before the test part; seeds 100-103, validation
-0.82 -> 0.80, test 0.98 -> 0.98).
-Measured the same way later (two 4-member seed groups each, validation then test MSE; default
-0.80 / 1.06 and 1.10 / 1.15 N^2), none lowering both: 60 epochs (0.75 / 0.95, 1.19 / 1.19),
-averaging the predictions of the last 15 epochs (0.86 / 1.06, 1.09 / 1.13), a constant rate
-with weight averaging (1.05 / 1.07, 1.17 / 1.17), bagging 2 s blocks (1.28 / 1.22, 1.14 / 1.20),
-all rows from the start (1.03 / 1.10, 1.28 / 1.29), first differences as inputs (1.02 / 1.01,
-1.07 / 1.10), offsets and differences (1.05 / 1.06, 1.11 / 1.16), 3 layers of 16 (0.73 / 0.76,
-1.16 / 1.19), 6 of 12 (0.79 / 0.78, 1.14 / 1.23), weight decay 0.1 (1.03 / 1.04, 1.17 / 1.26),
-batch 128 (0.89 / 0.99, 1.21 / 1.12). Member shapes with the recipe as it is now, over four
-4-member seed groups (seeds 100-115; validation / test MSE, means over the groups, N^2; then the
-two-stage update with the authors' stage 1, `grf-infer bench` medians of 7 alternating runs):
-6 x 8 (default) 0.751 / 0.969, 690 ns; 3 x 16 0.643 / 0.972, 812 ns (lower validation MSE in
-every group, 0.633-0.649 against 0.704-0.850, but not lower test MSE); the same 3 x 16 with 2
-members 0.701 / 0.986, 613 ns; 2 x 16 0.733 / 0.969, 669 ns; 3 x 12 0.807 / 0.957, 705 ns;
-4 x 8 0.844 / 0.978; 3 x 8 0.858 / 0.970, 571 ns. Every test mean lies within 0.02 N^2 of the
-default's, inside the seed spread, so no shape is adopted for accuracy. A 3 x 16 ensemble would
-cost 120 ns per update for a validation gain that the later test part does not show.
-
-Ensemble size: 8 members (it was 4). Averaging seeds lowers only the variance part of the
-error, so the expected MSE of a K-member average falls with K towards its bias part; the
-question was the price. Measured on 16 single networks of this recipe, seeds 100-115 trained
-before the validation part and scored on it, and seeds 0-15 trained before the test part and
-scored on it (disjoint groups, MSE in N^2): validation, 4 members 0.704-0.850 (mean 0.751),
-8 members 0.749 / 0.709, all 16 0.718; test, single networks 1.074 on average, 4 members
-1.003 (seeds 0-3, the former default), 0.964, 0.935, 0.981, 6 members 0.966 / 0.938,
-8 members 0.961 / 0.944, all 16 0.944. The price, first measured on a 2-core AMD Zen 3 host
-(two-stage update with the results' stage 1, ``grf-infer bench``, the fastest batch mean of
-each alternating run): 880-955 ns with 4 members, 1011-1049 ns with 6, 1127-1225 ns with 8.
-Since then grf-infer runs eight members of at most 8 units one per SIMD lane
-(``grf_infer::lanes``), and 8 members cost about what 4 do: on the same kind of host, medians
-of alternating runs, the 8-member bridge alone 333-340 ns (the chunked kernels 531-542 ns in
-the quiet ones of the same runs), the update 941-958 ns against 875-924 ns with a 4-member
-bridge of this shape (random weights). More than 8 members leave the lanes. Eight members of
-3 x 8 (test 0.933 / 0.943) lost on the validation part (all 16: 0.838 against 0.718) and leave
-the issue's 6 x 8 member shape, so the shape stays. ``--ensemble 4`` gives a noisier bridge.
-
-Drift (``drift = "thermal"``, the default; :mod:`grf_train.drift`): the measured force falls
-against stage 1 over the session (:func:`rest_drift`), which no window of a few hundred ms can
-see. A first-order thermal state of the squared stage-1 estimate (the copper model ``I^2 R``,
-from a cold start at the first row, time constant ``drift_tau_s``) carries a correction
-``theta (gain (x - centre) + offset)`` fitted with the skip line; the networks learn what both
-leave; grf-infer runs the state (``bridge.drift``). The squared stage-1 estimate drives it, not
-the squared joint torques, because it is what a two-column log holds and on the robot it is
-already computed. Measured as the other choices were (4-member ensembles of seeds 0-3; MSE
-in N^2; trained before the validation part: validation / test, then trained before the test
-part: test): no drift 0.861 / 1.126, 1.003; tau 30 s 0.762 / 0.996, 0.895; 100 s
-0.849 / 1.077, 0.872; 300 s 0.889 / 1.166, 0.870. The validation part chose 30 s, and it is
-also the one that carried furthest forward (trained before 63 %, scored on the last 22 %);
-longer time constants keep the correction growing past the data and extrapolated worse there.
-The fitted gain is negative (the force's swing against stage 1 falls as the state rises, what
-a torque constant falling with temperature gives) and so is the offset.
-
-On the test part the model over-estimates at high force and under-estimates at low force (bias +0.4 to +0.65 N at stage-1 values of 45-55 N, -0.2 to
--0.35 N below 45 N), as if the measured force's gain against stage 1 fell over time: a line fit
-per motion gives 0.336, 0.319, 0.324, 0.300, 0.296 for the 4 s motions at 0.47 Hz starting at
-0, 17, 31, 61 and 75 s (the longer, wider 0.48 Hz motions at 42 and 86 s: 0.336, 0.342).
+The measurements behind each choice, and the alternatives that did not help, are in
+CHANGELOG.md ("The bridge recipe's choices").
 """
 
 from __future__ import annotations
