@@ -69,8 +69,8 @@ def zigzag_shares(cols: dict[str, np.ndarray]) -> dict[str, float]:
 def pd_chatter_note(log: Path, robot_spec: str, test: dict | None) -> str:
     """Markdown paragraph: the explicit PD's Nyquist instability in flight, measured on a
     simulated log, and the scores on the rows the authors' data collector keeps."""
-    from grf_train.commands.evaluate import COLLECTOR_MAX_GRF, COLLECTOR_MAX_TORQUE_STEP
     from grf_train.data import read_log
+    from grf_train.rows import COLLECTOR_MAX_GRF, COLLECTOR_MAX_TORQUE_STEP
 
     cols = read_log(log)
     if "contact" not in cols:

@@ -8,7 +8,7 @@ which it stays below. Times are the training history's (wall time from the first
 which includes the watch's own scoring (a few milliseconds per epoch for a 12,000-row log).
 
 ``train-stage1`` also watches its own held-out runs' *collector rows* (the rows the authors'
-RaiSim data collector keeps, ``evaluate.collector_rows``) whenever the held-out runs have any,
+RaiSim data collector keeps, ``rows.collector_rows``) whenever the held-out runs have any,
 so every run reports when the network first met the target on the kind of rows the paper's
 validation figure is measured on (:meth:`Watch.add`).
 """

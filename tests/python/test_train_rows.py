@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from grf_train.commands.evaluate import (
+from grf_train.rows import (
     STOP_AFTER_MS,
     STOP_BEFORE_MS,
     away_from_stops,

@@ -154,8 +154,8 @@ def test_rows_on_the_friction_cone_are_scored_and_attributed_apart(
     # its friction coefficient: the first two slow runs of seed 2000 have such rows.
     grf_rs = pytest.importorskip("grf_rs")
     from grf_train import weights
-    from grf_train.commands.evaluate import on_friction_cone
     from grf_train.commands.train_stage1 import slow_log
+    from grf_train.rows import on_friction_cone
 
     cols = slow_log("authors", 2, 5.0, 2000)  # what train-stage1 --seed 0 --slow-runs 2 simulates
     on_cone = on_friction_cone(cols, "authors")

@@ -232,16 +232,34 @@ pub fn export_csv(
             left_out.push(name);
         }
     }
-    let columns: Vec<String> = cols.iter().map(|(n, _)| n.clone()).collect();
+    // Rows on both sides of left-out ticks are contiguous stretches of their own: a `run`
+    // column (0, 1, ...) marks them, so readers neither check `t` across a gap nor build a
+    // history window over one. A log without gaps gets no `run` column.
+    let mut segment = Vec::with_capacity(ticks.len());
+    let mut id = 0u32;
+    for (i, r) in ticks.iter().enumerate() {
+        if i > 0 && r.0.tick != ticks[i - 1].0.tick + 1 {
+            id += 1;
+        }
+        segment.push(id);
+    }
+    let mut columns: Vec<String> = cols.iter().map(|(n, _)| n.clone()).collect();
+    if id > 0 {
+        columns.push("run".into());
+    }
     let mut text = String::with_capacity(ticks.len() * 200);
     text.push_str(&columns.join(","));
     text.push('\n');
-    for r in &ticks {
+    for (r, seg) in ticks.iter().zip(&segment) {
         for (i, (_, f)) in cols.iter().enumerate() {
             if i > 0 {
                 text.push(',');
             }
             num(&mut text, f(r));
+        }
+        if id > 0 {
+            text.push(',');
+            num(&mut text, f64::from(*seg));
         }
         text.push('\n');
     }

@@ -404,6 +404,56 @@ fn dropped_records_are_reported_and_their_log_is_refused_without_salvage() {
 }
 
 #[test]
+fn ticks_the_loop_skipped_split_the_export_into_runs() {
+    // Ticks 100..150 were never run (deadline misses): not damage, but no row spans them.
+    let sink = GateSink::new(None);
+    let (mut p, w) = start_log_to(
+        sink.clone(),
+        "skip.mcap",
+        4096,
+        64 * 1024,
+        false,
+        BTreeMap::new(),
+    )
+    .unwrap();
+    for k in (0..100).chain(150..250) {
+        p.push(record(k));
+    }
+    assert!(w.finish(None).is_complete());
+    let dir = scratch();
+    let log = dir.path().join("skip.mcap");
+    std::fs::write(&log, sink.bytes()).unwrap();
+    let csv = dir.path().join("s.csv");
+    let out = export(&log, &csv, &[]);
+    assert!(out.status.success(), "{}", text(&out));
+    // Each stretch is a run of its own (a `run` column), so readers check `t` and build
+    // history windows within a stretch only: within a run rows are 1 ms apart, and the run id
+    // steps by one exactly where time jumps.
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = body.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (it, ir) = (at("t"), at("run"));
+    let rows: Vec<(f64, f64)> = lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            (v[it], v[ir])
+        })
+        .collect();
+    let mut runs = 0;
+    for w in rows.windows(2) {
+        let (dt, dr) = (w[1].0 - w[0].0, w[1].1 - w[0].1);
+        if dr == 0.0 {
+            assert!((dt - 0.001).abs() < 1e-9, "{w:?}");
+        } else {
+            assert!(dr == 1.0 && dt > 0.0015, "{w:?}");
+            runs += 1;
+        }
+    }
+    assert_eq!(runs, 1);
+}
+
+#[test]
 fn a_full_disk_is_named_and_the_loop_never_waits_for_a_dead_writer() {
     let sink = GateSink::new(Some(40_000));
     let (mut p, w) = start_log_to(

@@ -282,7 +282,8 @@ impl Log {
 impl Log {
     /// Check the time column `t` (s): every step from one row to the next within half a period
     /// of `period` (s, > 0), so strictly increasing at the control period. Errors name the row
-    /// and say what the step looks like (milliseconds, another rate, a gap). A log without `t`
+    /// and say what the step looks like (milliseconds, another rate, a gap). Where a `run`
+    /// column changes value a new run starts and its time may restart. A log without `t`
     /// passes.
     pub fn check_time(&self, period: f64, path: &str) -> Result<(), LogError> {
         let Some(t) = self.column("t") else {
@@ -293,9 +294,16 @@ impl Log {
                 "control period {period} s: must be a positive number"
             )));
         }
+        let run = self.column("run");
         for (i, w) in t.windows(2).enumerate() {
             let dt = w[1] - w[0];
             if (dt - period).abs() <= 0.5 * period {
+                continue;
+            }
+            // a new run (a `run` id that changes) restarts its own time
+            if let Some(r) = run
+                && r[i + 1] != r[i]
+            {
                 continue;
             }
             let hint = if dt <= 0.0 {
@@ -315,7 +323,7 @@ impl Log {
                 row: i + 2,
                 column: "t".into(),
                 reason: format!(
-                    "t goes from {} to {} s, a step of {dt:.6} s where the control period is                      {period} s ({hint})",
+                    "t goes from {} to {} s, a step of {dt:.6} s where the control period is {period} s ({hint})",
                     w[0], w[1]
                 ),
             });

@@ -14,11 +14,9 @@ fn rows(n: usize, dt: f64) -> String {
 #[test]
 fn pandas_index_quotes_bom_and_empty_cells() {
     // df.to_csv(path): the index first under an empty header, NaN as an empty cell.
-    let text = format!(
-        "\u{feff},\"t\",\"q1\",q2,dq1,dq2,tau1,tau2,grf,\"stage1\"\r\n\
-         0,0.0,1,2,3,4,5,6,7,\r\n1,0.001,\"1.5\",2,3,4,5,6,7,8.5\r\n"
-    );
-    let log = parse_csv(&text, "p.csv").unwrap();
+    let text = "\u{feff},\"t\",\"q1\",q2,dq1,dq2,tau1,tau2,grf,\"stage1\"\r\n\
+         0,0.0,1,2,3,4,5,6,7,\r\n1,0.001,\"1.5\",2,3,4,5,6,7,8.5\r\n";
+    let log = parse_csv(text, "p.csv").unwrap();
     assert_eq!(log.names()[0], "t");
     assert_eq!(log.width(), 9);
     assert_eq!(log.column("q1").unwrap(), &[1.0, 1.5]);
@@ -114,4 +112,37 @@ fn zero_byte_and_corrupt_npz_are_refused_by_name() {
         assert!(msg.contains(name) && msg.contains("npz"), "{msg}");
     }
     std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn time_may_restart_where_a_new_run_starts() {
+    let d = tempdir("runs");
+    let p = d.join("runs.csv");
+    // two runs of 20 rows, each with its own time from 0
+    let body: String = (0..40)
+        .map(|i| {
+            let (run, k) = (i / 20, i % 20);
+            format!("{},1,2,3,4,5,6,{},{run}\n", k as f64 * PERIOD, 40 + i)
+        })
+        .collect();
+    std::fs::write(&p, format!("{H},run\n{body}")).unwrap();
+    assert_eq!(read(&p).unwrap().len(), 40);
+    // the same rows without the run column: time goes back at row 21
+    let plain: String = body
+        .lines()
+        .map(|l| format!("{}\n", l.rsplit_once(',').unwrap().0))
+        .collect();
+    std::fs::write(&p, format!("{H}\n{plain}")).unwrap();
+    let msg = read(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("row 21") && msg.contains("does not increase"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+fn tempdir(what: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("leg-log-{what}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
 }

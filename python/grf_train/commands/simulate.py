@@ -190,9 +190,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def stop_summary(cols: dict[str, np.ndarray], robot_spec: str) -> dict:
-    """The rows and runs where a joint reaches its stop (``evaluate.at_stops``): ``stop_rows``
+    """The rows and runs where a joint reaches its stop (``rows.at_stops``): ``stop_rows``
     (count) and ``runs_at_stop`` (run ids)."""
-    from grf_train.commands.evaluate import at_stops
+    from grf_train.rows import at_stops
 
     at = at_stops(cols, robot_spec)
     return {"stop_rows": int(at.sum()),
@@ -201,7 +201,7 @@ def stop_summary(cols: dict[str, np.ndarray], robot_spec: str) -> dict:
 
 def stop_note(summary: dict) -> str:
     """One line telling the user that some rows carry a force no torque-based estimator sees."""
-    from grf_train.commands.evaluate import STOP_MARGIN_RAD
+    from grf_train.rows import STOP_MARGIN_RAD
 
     runs = summary["runs_at_stop"]
     shown = ", ".join(map(str, runs[:8])) + (", ..." if len(runs) > 8 else "")

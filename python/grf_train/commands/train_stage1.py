@@ -206,13 +206,13 @@ def gather(args: argparse.Namespace
     """Features, targets, global run ids (runs renumbered to stay apart), sources and row
     masks: ``settled`` (in contact, no flight in the last 100 ms, no joint of ``--robot`` at
     its stop; all True without a ``contact`` column), ``flight`` (foot off the ground) and
-    ``collector`` (the rows the authors' data collector keeps, ``evaluate.collector_rows``;
+    ``collector`` (the rows the authors' data collector keeps, ``rows.collector_rows``;
     all True without a ``contact`` column), ``stop`` (a joint of ``--robot`` at its stop,
-    ``evaluate.away_from_stops``; all False without ``--robot``), ``cone`` (the foot force on
-    the edge of the friction cone, ``evaluate.on_friction_cone``; all False without ``--robot``
+    ``rows.away_from_stops``; all False without ``--robot``), ``cone`` (the foot force on
+    the edge of the friction cone, ``rows.on_friction_cone``; all False without ``--robot``
     or a ``grf_x`` column), and per row the run id in its own source (``source_run``; -1
     without run ids) and the source's index (``source``)."""
-    from grf_train.commands.evaluate import (
+    from grf_train.rows import (
         away_from_stops,
         collector_rows,
         on_friction_cone,

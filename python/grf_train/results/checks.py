@@ -67,8 +67,8 @@ def error_budget(model: Path, log: Path, robot_spec: str) -> str:
     import numpy as np
 
     from grf_train import engine
-    from grf_train.commands.evaluate import stance_rows, warm_rows
     from grf_train.data import read_log
+    from grf_train.rows import stance_rows, warm_rows
 
     cols = read_log(log)
     if "h_d" not in cols or "contact" not in cols:

@@ -120,8 +120,8 @@ def armature_step(d: Path, args: argparse.Namespace, build: str, s1: dict, evals
     import numpy as np
 
     from grf_train.closeloop.robot import load_params
-    from grf_train.commands.evaluate import away_from_stops
     from grf_train.data import read_log
+    from grf_train.rows import away_from_stops
 
     text = with_armature(args.robot)
     if text is None:
