@@ -159,25 +159,28 @@ fn profile_dir() -> PathBuf {
     exe.parent().and_then(Path::parent).unwrap().to_path_buf()
 }
 
-/// `libgrf_infer.so` of this profile: `cargo test` builds the crate as an rlib only, so the
-/// shared library is built here (once; cargo is a no-op when it is up to date).
+/// The release `libgrf_infer.so` that `scripts/setup` builds (`target/release`). `cargo test`
+/// builds the crate as an rlib only; building the shared library here in the test's own
+/// profile would rewrite that profile's unhashed `libgrf_infer.rlib` under the test and doc-test
+/// builds running beside it, so the release library is used (built once if missing; cargo is a
+/// no-op when it is up to date).
 fn shared_library() -> PathBuf {
     static BUILT: OnceLock<PathBuf> = OnceLock::new();
     BUILT
         .get_or_init(|| {
-            let dir = profile_dir();
+            let release = profile_dir()
+                .parent()
+                .expect("target directory")
+                .join("release");
             let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-            cmd.args(["build", "-q", "-p", "grf-infer", "--lib"]);
-            if dir.file_name().is_some_and(|n| n == "release") {
-                cmd.arg("--release");
-            }
+            cmd.args(["build", "-q", "--release", "-p", "grf-infer", "--lib"]);
             let out = cmd.output().expect("run cargo build");
             assert!(
                 out.status.success(),
-                "cargo build -p grf-infer --lib failed:\n{}",
+                "cargo build --release -p grf-infer --lib failed:\n{}",
                 String::from_utf8_lossy(&out.stderr)
             );
-            let lib = dir.join("libgrf_infer.so");
+            let lib = release.join("libgrf_infer.so");
             assert!(lib.exists(), "{} missing after cargo build", lib.display());
             lib
         })
