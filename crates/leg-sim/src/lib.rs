@@ -28,11 +28,11 @@ pub mod sets;
 
 pub use error::SimError;
 pub use lifted::{lifted_into, simulate_lifted};
-pub use plant::{LIFT_CLEARANCE, Plant, PlantConfig, PlantState};
+pub use plant::{LIFT_CLEARANCE, Plant, PlantBatch, PlantConfig, PlantState};
 pub use run::{
-    COLUMNS, PlannedRun, RunData, SimOptions, plan_dataset, reference_into, reference_rate,
-    run_seed, simulate_dataset, simulate_dataset_with, simulate_planned, simulate_reference,
-    simulate_run,
+    BATCH_LEGS, COLUMNS, PlannedRun, RunData, SimOptions, plan_dataset, reference_into,
+    reference_rate, run_seed, simulate_dataset, simulate_dataset_with, simulate_planned,
+    simulate_planned_batched, simulate_reference, simulate_run,
 };
 pub use sensors::{Measured, Sensors};
 pub use sets::{SET_NAMES, trajectory_set, trajectory_set_within};

@@ -115,30 +115,42 @@ struct Backlash {
     damping: f64,
 }
 
-/// The leg in rapier2d. See the module documentation for the model.
-pub struct Plant {
-    world: PhysicsWorld,
+/// One leg's bodies, colliders and state in a rapier world (the world holds the ground).
+#[derive(Debug, Clone)]
+struct Leg {
+    guide: RigidBodyHandle,
     base: RigidBodyHandle,
     thigh: RigidBodyHandle,
     calf: RigidBodyHandle,
     rotor: Option<RigidBodyHandle>,
-    ground_collider: ColliderHandle,
     foot_collider: ColliderHandle,
     torque_scale: f64,
     backlash: Option<Backlash>,
-    dt: f64,
     steps: u64,
     state: PlantState,
+}
+
+/// The leg in rapier2d. See the module documentation for the model.
+pub struct Plant {
+    world: PhysicsWorld,
+    ground_collider: ColliderHandle,
+    leg: Leg,
+    dt: f64,
 }
 
 impl std::fmt::Debug for Plant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Plant")
             .field("dt", &self.dt)
-            .field("state", &self.state)
+            .field("state", &self.leg.state)
             .finish_non_exhaustive()
     }
 }
+
+/// Collision group of the ground (it touches feet only).
+const GROUND_GROUP: Group = Group::GROUP_1;
+/// Collision group of the feet (they touch the ground only, never each other).
+const FOOT_GROUP: Group = Group::GROUP_2;
 
 fn r(x: f64) -> Real {
     x as Real
@@ -183,46 +195,107 @@ impl Plant {
         config: PlantConfig,
         held: bool,
     ) -> Result<Self, SimError> {
-        robot.effects.validate()?;
-        if config.solver_iterations == 0 {
-            return Err(SimError::Parameter {
-                name: "solver_iterations",
-                reason: "must be at least 1".into(),
-            });
-        }
-        let dt = robot.control_period;
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(SimError::Parameter {
-                name: "control_period",
-                reason: "must be positive".into(),
-            });
-        }
-        let fx = &robot.effects;
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(0.0, -r(robot.gravity));
-        let p = &mut world.integration_parameters;
-        p.dt = r(dt);
-        p.num_solver_iterations = config.solver_iterations;
-        p.num_internal_stabilization_iterations = 1;
-        p.contact_recycling = false;
-        if !(config.contact_frequency.is_finite() && config.contact_frequency > 0.0) {
-            return Err(SimError::Parameter {
-                name: "contact_frequency",
-                reason: "must be a positive frequency in Hz".into(),
-            });
-        }
-        // The ground is a fixed body: its contacts use the static softness.
-        p.static_contact_softness.natural_frequency = r(config.contact_frequency);
-        p.contact_softness.natural_frequency = r(config.contact_frequency);
+        let (mut world, ground_collider) = new_world(robot, config)?;
+        let leg = Leg::build(&mut world, robot, z0, q0, held)?;
+        Ok(Self {
+            world,
+            ground_collider,
+            leg,
+            dt: robot.control_period,
+        })
+    }
 
-        // Ground: fixed cuboid with its top face on y = 0. Its own body, so that it is not part of
-        // the multibody (contacts inside one multibody are filtered out).
-        let (_, ground_collider) = world.insert(
-            RigidBodyBuilder::fixed(),
-            ColliderBuilder::cuboid(50.0, 0.5)
-                .translation(Vector::new(0.0, -0.5))
-                .friction(r(robot.foot_friction)),
-        );
+    /// Apply `tau_commanded` (N m at hip and knee, before `torque_scale`) for one control period
+    /// and return the state at its end.
+    pub fn step(&mut self, tau_commanded: [f64; 2]) -> PlantState {
+        self.leg.apply(&mut self.world, tau_commanded);
+        self.world.step();
+        self.leg
+            .finish_step(&self.world, self.ground_collider, self.dt)
+    }
+
+    /// The state after the last step (or the initial state).
+    pub fn state(&self) -> PlantState {
+        self.leg.state
+    }
+
+    /// Height of the foot centre above the ground surface, m (negative when the ball sinks in by
+    /// more than its radius would allow: penetration is `radius - foot_height`).
+    pub fn foot_height(&self) -> f64 {
+        self.leg.foot_height(&self.world)
+    }
+
+    /// The control period (rapier time step), s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+/// A rapier world with the solver settings of the module docs, the robot's gravity and time
+/// step, and the ground (returned with it); no leg yet.
+fn new_world(
+    robot: &Robot,
+    config: PlantConfig,
+) -> Result<(PhysicsWorld, ColliderHandle), SimError> {
+    robot.effects.validate()?;
+    if config.solver_iterations == 0 {
+        return Err(SimError::Parameter {
+            name: "solver_iterations",
+            reason: "must be at least 1".into(),
+        });
+    }
+    let dt = robot.control_period;
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(SimError::Parameter {
+            name: "control_period",
+            reason: "must be positive".into(),
+        });
+    }
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, -r(robot.gravity));
+    let p = &mut world.integration_parameters;
+    p.dt = r(dt);
+    p.num_solver_iterations = config.solver_iterations;
+    p.num_internal_stabilization_iterations = 1;
+    p.contact_recycling = false;
+    if !(config.contact_frequency.is_finite() && config.contact_frequency > 0.0) {
+        return Err(SimError::Parameter {
+            name: "contact_frequency",
+            reason: "must be a positive frequency in Hz".into(),
+        });
+    }
+    // The ground is a fixed body: its contacts use the static softness.
+    p.static_contact_softness.natural_frequency = r(config.contact_frequency);
+    p.contact_softness.natural_frequency = r(config.contact_frequency);
+
+    // Ground: fixed cuboid with its top face on y = 0. Its own body, so that it is not part of
+    // the multibody (contacts inside one multibody are filtered out).
+    let (_, ground_collider) = world.insert(
+        RigidBodyBuilder::fixed(),
+        ColliderBuilder::cuboid(50.0, 0.5)
+            .translation(Vector::new(0.0, -0.5))
+            .friction(r(robot.foot_friction))
+            .collision_groups(InteractionGroups::new(
+                GROUND_GROUP,
+                FOOT_GROUP,
+                InteractionTestMode::And,
+            )),
+    );
+    Ok((world, ground_collider))
+}
+
+impl Leg {
+    /// Insert the leg into `world` (made by [`new_world`] for the same robot) with the hip at
+    /// height `z0` (m above the ground), joints at `q0`; `held` fixes the guide at `z0`.
+    fn build(
+        world: &mut PhysicsWorld,
+        robot: &Robot,
+        z0: f64,
+        q0: [f64; 2],
+        held: bool,
+    ) -> Result<Self, SimError> {
+        let dt = robot.control_period;
+        let fx = &robot.effects;
         let guide = world.insert_body(RigidBodyBuilder::fixed());
 
         let dynamic = |mass: f64, com_y: f64, inertia: f64| {
@@ -251,7 +324,12 @@ impl Plant {
             ColliderBuilder::ball(r(robot.foot_radius))
                 .translation(Vector::new(0.0, -r(robot.calf.length)))
                 .density(0.0)
-                .friction(r(robot.foot_friction)),
+                .friction(r(robot.foot_friction))
+                .collision_groups(InteractionGroups::new(
+                    FOOT_GROUP,
+                    GROUND_GROUP,
+                    InteractionTestMode::And,
+                )),
             Some(calf),
         );
 
@@ -304,26 +382,24 @@ impl Plant {
             (None, None)
         };
 
-        let mut plant = Self {
-            world,
+        let mut leg = Self {
+            guide,
             base,
             thigh,
             calf,
             rotor,
-            ground_collider,
             foot_collider,
             torque_scale: fx.torque_scale,
             backlash,
-            dt,
             steps: 0,
             state: PlantState::default(),
         };
         let hip_arm = robot.hip.armature();
         let knee_arm = robot.knee.armature();
-        let has_rotor = plant.rotor.is_some();
+        let has_rotor = leg.rotor.is_some();
         // The first forward kinematics turns the root (inserted as a free joint) into a fixed one.
-        plant.forward_kinematics()?;
-        let mbody = plant.multibody_mut()?;
+        leg.forward_kinematics(world)?;
+        let mbody = leg.multibody_mut(world)?;
         let n = mbody.ndofs();
         if n != if has_rotor { 4 } else { 3 } {
             return Err(SimError::Build("unexpected number of degrees of freedom"));
@@ -344,51 +420,68 @@ impl Plant {
             disp.push(r(q0[1]));
         }
         mbody.apply_displacements(&disp);
-        plant.forward_kinematics()?;
-        plant.state = plant.read_state([0.0, 0.0], false);
-        Ok(plant)
+        leg.forward_kinematics(world)?;
+        leg.state = leg.read_state(world, dt, [0.0, 0.0], false);
+        Ok(leg)
     }
 
-    fn multibody_mut(&mut self) -> Result<&mut Multibody, SimError> {
-        let link = self
-            .world
+    /// Remove the leg's bodies, joints and colliders from `world`.
+    fn remove(&self, world: &mut PhysicsWorld) {
+        // Children first, so that no multibody is left rooted at a removed link.
+        for h in [
+            self.rotor,
+            Some(self.calf),
+            Some(self.thigh),
+            Some(self.base),
+            Some(self.guide),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            world.remove_body(h);
+        }
+    }
+
+    fn multibody_mut<'w>(
+        &self,
+        world: &'w mut PhysicsWorld,
+    ) -> Result<&'w mut Multibody, SimError> {
+        let link = world
             .multibody_joints
             .rigid_body_link(self.base)
             .copied()
             .ok_or(SimError::Build("base is not in a multibody"))?;
-        self.world
+        world
             .multibody_joints
             .get_multibody_mut(link.multibody)
             .ok_or(SimError::Build("multibody missing"))
     }
 
-    fn multibody(&self) -> Option<&Multibody> {
-        let link = self.world.multibody_joints.rigid_body_link(self.base)?;
-        self.world.multibody_joints.get_multibody(link.multibody)
+    fn multibody<'w>(&self, world: &'w PhysicsWorld) -> Option<&'w Multibody> {
+        let link = world.multibody_joints.rigid_body_link(self.base)?;
+        world.multibody_joints.get_multibody(link.multibody)
     }
 
-    fn forward_kinematics(&mut self) -> Result<(), SimError> {
-        let link = self
-            .world
+    fn forward_kinematics(&self, world: &mut PhysicsWorld) -> Result<(), SimError> {
+        let link = world
             .multibody_joints
             .rigid_body_link(self.base)
             .copied()
             .ok_or(SimError::Build("base is not in a multibody"))?;
-        let mb = self
-            .world
+        let mb = world
             .multibody_joints
             .get_multibody_mut(link.multibody)
             .ok_or(SimError::Build("multibody missing"))?;
-        mb.forward_kinematics(&self.world.bodies, false);
-        mb.update_rigid_bodies(&mut self.world.bodies, true);
+        mb.forward_kinematics(&world.bodies, false);
+        mb.update_rigid_bodies(&mut world.bodies, true);
         Ok(())
     }
 
     /// Generalized coordinates and velocities `(z, q1, q2[, rotor])`.
-    fn generalized(&self) -> ([f64; 4], [f64; 4]) {
+    fn generalized(&self, world: &PhysicsWorld) -> ([f64; 4], [f64; 4]) {
         let mut q = [0.0; 4];
         let mut v = [0.0; 4];
-        let Some(mb) = self.multibody() else {
+        let Some(mb) = self.multibody(world) else {
             return (q, v);
         };
         let vel = mb.generalized_velocity();
@@ -403,10 +496,16 @@ impl Plant {
         (q, v)
     }
 
-    fn read_state(&self, grf: [f64; 2], contact: bool) -> PlantState {
-        let (q, v) = self.generalized();
+    fn read_state(
+        &self,
+        world: &PhysicsWorld,
+        dt: f64,
+        grf: [f64; 2],
+        contact: bool,
+    ) -> PlantState {
+        let (q, v) = self.generalized(world);
         PlantState {
-            t: self.steps as f64 * self.dt,
+            t: self.steps as f64 * dt,
             q: [q[1], q[2]],
             dq: [v[1], v[2]],
             z: q[0],
@@ -417,12 +516,13 @@ impl Plant {
     }
 
     /// Force on the foot from the ground over the last step, N, and whether there was contact.
-    fn foot_force(&self) -> ([f64; 2], bool) {
-        let Some(pair) = self
-            .world
-            .narrow_phase
-            .contact_pair(self.ground_collider, self.foot_collider)
-        else {
+    fn foot_force(
+        &self,
+        world: &PhysicsWorld,
+        ground: ColliderHandle,
+        dt: f64,
+    ) -> ([f64; 2], bool) {
+        let Some(pair) = world.narrow_phase.contact_pair(ground, self.foot_collider) else {
             return ([0.0, 0.0], false);
         };
         // Impulses act on collider1 along -normal... sign fixed by which collider the foot is.
@@ -446,13 +546,13 @@ impl Plant {
                 f[1] += jn * n.y as f64 + jt * t.y as f64;
             }
         }
-        let inv_dt = 1.0 / self.dt;
+        let inv_dt = 1.0 / dt;
         ([sign * f[0] * inv_dt, sign * f[1] * inv_dt], any)
     }
 
-    /// Apply `tau_commanded` (N m at hip and knee, before `torque_scale`) for one control period
-    /// and return the state at its end.
-    pub fn step(&mut self, tau_commanded: [f64; 2]) -> PlantState {
+    /// Set the body torques of `tau_commanded` (N m at hip and knee, before `torque_scale`) for
+    /// the next world step.
+    fn apply(&self, world: &mut PhysicsWorld, tau_commanded: [f64; 2]) {
         let s = self.torque_scale;
         let tau1 = s * tau_commanded[0];
         let tau2 = s * tau_commanded[1];
@@ -462,7 +562,7 @@ impl Plant {
         let mut rotor_t = 0.0;
         match (self.rotor, self.backlash) {
             (Some(_), Some(b)) => {
-                let (q, v) = self.generalized();
+                let (q, v) = self.generalized(world);
                 let gap = q[3] - q[2];
                 let dead = if gap > b.half_gap {
                     gap - b.half_gap
@@ -491,36 +591,119 @@ impl Plant {
                 rb.add_torque(t as Real, false);
             }
         };
-        set(&mut self.world, self.base, -tau1);
-        set(&mut self.world, self.thigh, thigh_t);
-        set(&mut self.world, self.calf, calf_t);
+        set(world, self.base, -tau1);
+        set(world, self.thigh, thigh_t);
+        set(world, self.calf, calf_t);
         if let Some(rotor) = self.rotor {
-            set(&mut self.world, rotor, rotor_t);
+            set(world, rotor, rotor_t);
         }
-        self.world.step();
+    }
+
+    /// Read the state after a world step (the torques of [`Leg::apply`] acted over it).
+    fn finish_step(&mut self, world: &PhysicsWorld, ground: ColliderHandle, dt: f64) -> PlantState {
         self.steps += 1;
-        let (grf, contact) = self.foot_force();
-        self.state = self.read_state(grf, contact);
+        let (grf, contact) = self.foot_force(world, ground, dt);
+        self.state = self.read_state(world, dt, grf, contact);
         self.state
     }
 
-    /// The state after the last step (or the initial state).
-    pub fn state(&self) -> PlantState {
-        self.state
-    }
-
-    /// Height of the foot centre above the ground surface, m (negative when the ball sinks in by
-    /// more than its radius would allow: penetration is `radius - foot_height`).
-    pub fn foot_height(&self) -> f64 {
-        self.world
+    fn foot_height(&self, world: &PhysicsWorld) -> f64 {
+        world
             .colliders
             .get(self.foot_collider)
             .map(|c| c.translation().y as f64)
             .unwrap_or(f64::NAN)
     }
+}
 
-    /// The control period (rapier time step), s.
-    pub fn dt(&self) -> f64 {
-        self.dt
+/// Many independent legs of one robot in one rapier world, stepped by one pipeline step: the
+/// pipeline's per-step work (broad and narrow phase, islands, solver set-up) is shared by all
+/// of them, the way vectorised simulators batch environments. The feet touch the ground only
+/// (collision groups), never each other, and no leg carries any force to another, so each
+/// leg's state is the one a [`Plant`] of its own computes (`batch_matches_single_plants` in the
+/// crate's tests checks this bit for bit). Legs are held in slots that can be filled and
+/// emptied between steps.
+pub struct PlantBatch {
+    world: PhysicsWorld,
+    ground_collider: ColliderHandle,
+    robot: Robot,
+    slots: Vec<Option<Leg>>,
+    dt: f64,
+}
+
+impl std::fmt::Debug for PlantBatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlantBatch")
+            .field("dt", &self.dt)
+            .field("slots", &self.slots.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl PlantBatch {
+    /// An empty world for legs of `robot` (its effects included) with `slots` slots.
+    pub fn new(robot: &Robot, config: PlantConfig, slots: usize) -> Result<Self, SimError> {
+        let (world, ground_collider) = new_world(robot, config)?;
+        Ok(Self {
+            world,
+            ground_collider,
+            robot: robot.clone(),
+            slots: (0..slots).map(|_| None).collect(),
+            dt: robot.control_period,
+        })
+    }
+
+    /// Number of slots.
+    pub fn slots(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Put a leg standing still at hip height `h0` (m above the foot centre) into slot `slot`
+    /// (an occupied slot's leg is removed first), as [`Plant::new`] builds it.
+    pub fn insert(&mut self, slot: usize, h0: f64) -> Result<PlantState, SimError> {
+        self.remove(slot);
+        let q0 = kinematics::inverse(&self.robot, h0)?;
+        let leg = Leg::build(
+            &mut self.world,
+            &self.robot,
+            h0 + self.robot.foot_radius,
+            q0,
+            false,
+        )?;
+        let state = leg.state;
+        let s = self.slots.get_mut(slot).ok_or(SimError::Parameter {
+            name: "slot",
+            reason: format!("slot {slot} out of range"),
+        })?;
+        *s = Some(leg);
+        Ok(state)
+    }
+
+    /// Empty slot `slot` (no-op when it is empty or out of range).
+    pub fn remove(&mut self, slot: usize) {
+        if let Some(leg) = self.slots.get_mut(slot).and_then(Option::take) {
+            leg.remove(&mut self.world);
+        }
+    }
+
+    /// Set the commanded torques (N m, before `torque_scale`) of the leg in `slot` for the next
+    /// [`PlantBatch::step`] (no-op for an empty slot).
+    pub fn set_torque(&mut self, slot: usize, tau_commanded: [f64; 2]) {
+        if let Some(Some(leg)) = self.slots.get(slot) {
+            leg.apply(&mut self.world, tau_commanded);
+        }
+    }
+
+    /// Advance every leg one control period under the torques set since the last step.
+    pub fn step(&mut self) {
+        self.world.step();
+        for leg in self.slots.iter_mut().flatten() {
+            leg.finish_step(&self.world, self.ground_collider, self.dt);
+        }
+    }
+
+    /// The state of the leg in `slot` after the last step (None for an empty slot).
+    pub fn state(&self, slot: usize) -> Option<PlantState> {
+        self.slots.get(slot)?.as_ref().map(|l| l.state)
     }
 }

@@ -21,10 +21,12 @@
 
 use leg_log::Log;
 use leg_model::{Robot, Trajectory, kinematics};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
 use rayon::prelude::*;
 
 use crate::error::SimError;
-use crate::plant::{Plant, PlantConfig};
+use crate::plant::{Plant, PlantBatch, PlantConfig, PlantState};
 use crate::sensors::Sensors;
 use leg_model::rng::splitmix64;
 
@@ -217,7 +219,7 @@ pub fn run_into(
     run_core(
         robot,
         trajectory.initial_height(),
-        |k| trajectory.sample(k as f64 * dt),
+        trajectory_reference(trajectory, dt),
         seed,
         run,
         row0,
@@ -241,38 +243,111 @@ fn run_core(
     options: &SimOptions,
     out: &mut RunData,
 ) -> Result<(), SimError> {
-    let dt = robot.control_period;
     let mut plant = Plant::with_config(robot, h_start, options.plant)?;
-    let kp = robot.gains.kp;
-    let kd = robot.gains.kd;
-    let limits = [robot.hip.torque_limit, robot.knee.torque_limit];
-    let q_start = kinematics::inverse(robot, h_start)?;
-    let pre_roll = (PRE_ROLL / dt).round() as usize;
-    for k in 0..pre_roll {
-        // Settle the PD sag before the log starts: extra damping first, nominal gains last.
-        let kd_k = if 5 * k < 4 * pre_roll { 2.0 * kd } else { kd };
-        let s = plant.state();
-        let mut tau = [0.0; 2];
-        for j in 0..2 {
-            let u = kp * (q_start[j] - s.q[j]) - kd_k * s.dq[j];
-            tau[j] = u.clamp(-limits[j], limits[j]);
-        }
-        plant.step(tau);
-    }
-    let mut sensors = Sensors::new(&robot.effects, dt, seed)?;
-    let run_id = run as f64;
-    let mut state = plant.state();
-    for k in 0..rows {
-        let (h_d, dh_d) = reference(k);
-        let q_d = kinematics::inverse(robot, h_d)?;
-        let dq_d = kinematics::inverse_velocity(robot, h_d, dh_d)?;
-        let (q, dq) = sensors.joints(&state);
-        let mut tau = [0.0; 2];
-        for j in 0..2 {
-            let u = kp * (q_d[j] - q[j]) + kd * (dq_d[j] - dq[j]);
-            tau[j] = u.clamp(-limits[j], limits[j]);
-        }
+    let mut ctl = Controller::new(robot, h_start, reference, seed, run, row0, rows)?;
+    while !ctl.done() {
+        let tau = ctl.torque(&plant.state())?;
         let next = plant.step(tau);
+        ctl.record(&next, out)?;
+    }
+    Ok(())
+}
+
+/// One run's controller and sensors, tick by tick: the [`PRE_ROLL`] at the first height, then
+/// `rows` logged rows tracking `reference(k) -> (h_d, dh_d)` (m, m/s). Driven by a [`Plant`] of
+/// its own ([`run_core`]) or by a slot of a [`PlantBatch`] ([`simulate_planned`]); the rows
+/// are the same either way.
+struct Controller<'a, F> {
+    reference: F,
+    kp: f64,
+    kd: f64,
+    limits: [f64; 2],
+    dt: f64,
+    robot: &'a Robot,
+    q_start: [f64; 2],
+    pre_roll: usize,
+    /// Ticks done (pre-roll included).
+    k: usize,
+    rows: usize,
+    row0: usize,
+    run: usize,
+    sensors: Sensors,
+    /// What the tick in progress logs beside the plant's next state: `q, dq, tau, h_d, z`.
+    pending: ([f64; 2], [f64; 2], [f64; 2], f64, f64),
+}
+
+impl<'a, F: Fn(usize) -> (f64, f64)> Controller<'a, F> {
+    fn new(
+        robot: &'a Robot,
+        h_start: f64,
+        reference: F,
+        seed: u64,
+        run: usize,
+        row0: usize,
+        rows: usize,
+    ) -> Result<Self, SimError> {
+        let dt = robot.control_period;
+        Ok(Self {
+            reference,
+            kp: robot.gains.kp,
+            kd: robot.gains.kd,
+            limits: [robot.hip.torque_limit, robot.knee.torque_limit],
+            dt,
+            robot,
+            q_start: kinematics::inverse(robot, h_start)?,
+            pre_roll: (PRE_ROLL / dt).round() as usize,
+            k: 0,
+            rows,
+            row0,
+            run,
+            sensors: Sensors::new(&robot.effects, dt, seed)?,
+            pending: Default::default(),
+        })
+    }
+
+    /// True when every row is logged.
+    fn done(&self) -> bool {
+        self.k >= self.pre_roll + self.rows
+    }
+
+    /// The commanded torque for the next tick from the plant's current true `state`, N m.
+    fn torque(&mut self, state: &PlantState) -> Result<[f64; 2], SimError> {
+        let (kp, limits) = (self.kp, self.limits);
+        let mut tau = [0.0; 2];
+        if self.k < self.pre_roll {
+            // Settle the PD sag before the log starts: extra damping first, nominal gains last.
+            let kd_k = if 5 * self.k < 4 * self.pre_roll {
+                2.0 * self.kd
+            } else {
+                self.kd
+            };
+            for j in 0..2 {
+                let u = kp * (self.q_start[j] - state.q[j]) - kd_k * state.dq[j];
+                tau[j] = u.clamp(-limits[j], limits[j]);
+            }
+            return Ok(tau);
+        }
+        let (h_d, dh_d) = (self.reference)(self.k - self.pre_roll);
+        let q_d = kinematics::inverse(self.robot, h_d)?;
+        let dq_d = kinematics::inverse_velocity(self.robot, h_d, dh_d)?;
+        let (q, dq) = self.sensors.joints(state);
+        for j in 0..2 {
+            let u = kp * (q_d[j] - q[j]) + self.kd * (dq_d[j] - dq[j]);
+            tau[j] = u.clamp(-limits[j], limits[j]);
+        }
+        self.pending = (q, dq, tau, h_d, state.z);
+        Ok(tau)
+    }
+
+    /// Take the plant's state `next` after the tick that [`Controller::torque`] commanded, and
+    /// log its row (past the pre-roll) into `out`.
+    fn record(&mut self, next: &PlantState, out: &mut RunData) -> Result<(), SimError> {
+        let k = self.k;
+        self.k += 1;
+        if k < self.pre_roll {
+            return Ok(());
+        }
+        let run = self.run;
         if !(next.z.is_finite()
             && next.q.iter().chain(next.dq.iter()).all(|v| v.is_finite())
             && next.grf.iter().all(|v| v.is_finite()))
@@ -290,9 +365,10 @@ fn run_core(
                 what: "base height out of range",
             });
         }
-        let grf = sensors.grf(next.grf[1]);
+        let (q, dq, tau, h_d, z) = self.pending;
+        let grf = self.sensors.grf(next.grf[1]);
         let row = [
-            (row0 + k) as f64 * dt,
+            (self.row0 + k - self.pre_roll) as f64 * self.dt,
             q[0],
             q[1],
             dq[0],
@@ -302,17 +378,16 @@ fn run_core(
             grf,
             if next.contact { 1.0 } else { 0.0 },
             next.grf[0],
-            state.z,
-            run_id,
+            z,
+            run as f64,
             h_d,
             next.grf[1],
         ];
         for (c, v) in out.columns.iter_mut().zip(row) {
             c.push(v);
         }
-        state = next;
+        Ok(())
     }
-    Ok(())
 }
 
 /// Simulate `trajectories` as runs `0..` (run `i` seeded by [`run_seed`]`(seed, i)`) in
@@ -391,8 +466,17 @@ pub fn simulate_dataset_with(
     simulate_planned(robot, trajectories, &plan, seed, options, progress)
 }
 
+/// Legs per rapier world in [`simulate_planned`]: enough to share the pipeline's per-step work
+/// (`cargo bench -p leg-sim` times the batch sizes against each other).
+pub const BATCH_LEGS: usize = 12;
+
 /// Simulate the planned runs `plan` (a plan from [`plan_dataset`] or a slice of one) in
 /// parallel; the rows are the same as those rows of the whole dataset.
+///
+/// Each rayon worker steps up to [`BATCH_LEGS`] runs together in one [`PlantBatch`] and takes
+/// the next planned run whenever one of them finishes, so the workers stay busy to the end of
+/// the plan. A leg in a batch computes what a [`Plant`] of its own does, bit for bit, so the
+/// result depends neither on the number of threads nor on the batch size.
 pub fn simulate_planned(
     robot: &Robot,
     trajectories: &[Trajectory],
@@ -401,36 +485,175 @@ pub fn simulate_planned(
     options: &SimOptions,
     progress: impl Fn(usize) + Sync,
 ) -> Result<RunData, SimError> {
+    simulate_planned_batched(
+        robot,
+        trajectories,
+        plan,
+        seed,
+        options,
+        BATCH_LEGS,
+        progress,
+    )
+}
+
+/// [`simulate_planned`] with `legs` legs per world (at least 1).
+pub fn simulate_planned_batched(
+    robot: &Robot,
+    trajectories: &[Trajectory],
+    plan: &[PlannedRun],
+    seed: u64,
+    options: &SimOptions,
+    legs: usize,
+    progress: impl Fn(usize) + Sync,
+) -> Result<RunData, SimError> {
     robot.validate()?;
-    let parts: Vec<Result<RunData, SimError>> = plan
-        .par_iter()
-        .map(|p| {
-            let trajectory = trajectories.get(p.run).ok_or(SimError::Parameter {
-                name: "plan",
-                reason: format!("run {} has no trajectory", p.run),
-            })?;
-            let mut data = RunData::with_capacity(p.rows);
-            run_into(
+    for p in plan {
+        let trajectory = trajectories.get(p.run).ok_or(SimError::Parameter {
+            name: "plan",
+            reason: format!("run {} has no trajectory", p.run),
+        })?;
+        trajectory.validate(robot, 0.0)?;
+    }
+    let legs = legs.max(1);
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let workers = rayon::current_num_threads()
+        .min(plan.len().div_ceil(legs))
+        .max(1);
+    let done: Vec<Vec<(usize, Result<RunData, SimError>)>> = (0..workers)
+        .into_par_iter()
+        .map(|_| {
+            batch_worker(
                 robot,
-                trajectory,
-                run_seed(seed, p.run),
-                p.run,
-                p.row0,
-                p.rows,
+                trajectories,
+                plan,
+                seed,
                 options,
-                &mut data,
-            )?;
-            progress(p.rows);
-            Ok(data)
+                legs,
+                &next,
+                &failed,
+                &progress,
+            )
         })
         .collect();
+    let mut parts: Vec<Option<Result<RunData, SimError>>> = (0..plan.len()).map(|_| None).collect();
+    for (i, r) in done.into_iter().flatten() {
+        parts[i] = Some(r);
+    }
+    // Runs are taken in plan order, and none is started after a failure: every run before the
+    // first failed one has finished, so its error is the one a serial loop would meet first.
     let total = plan.iter().map(|p| p.rows).sum();
     let mut out = RunData::with_capacity(total);
     for part in parts {
+        let Some(part) = part else { break };
         let part = part?;
         for (c, p) in out.columns.iter_mut().zip(part.columns) {
             c.extend_from_slice(&p);
         }
     }
     Ok(out)
+}
+
+/// The reference of row `k` of a run following `trajectory` at period `dt` s: `(h_d, dh_d)`.
+fn trajectory_reference(trajectory: &Trajectory, dt: f64) -> impl Fn(usize) -> (f64, f64) + '_ {
+    move |k| trajectory.sample(k as f64 * dt)
+}
+
+/// One worker of [`simulate_planned_batched`]: takes runs from `next` (plan indices) into the
+/// free slots of its batch until the plan is done or a run failed; returns `(plan index,
+/// rows)` of the runs it took.
+#[allow(clippy::too_many_arguments)]
+fn batch_worker(
+    robot: &Robot,
+    trajectories: &[Trajectory],
+    plan: &[PlannedRun],
+    seed: u64,
+    options: &SimOptions,
+    legs: usize,
+    next: &AtomicUsize,
+    failed: &AtomicBool,
+    progress: &(impl Fn(usize) + Sync),
+) -> Vec<(usize, Result<RunData, SimError>)> {
+    let dt = robot.control_period;
+    let mut out = Vec::new();
+    let mut batch = match PlantBatch::new(robot, options.plant, legs) {
+        Ok(b) => b,
+        Err(e) => {
+            failed.store(true, Ordering::Relaxed);
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            if i < plan.len() {
+                out.push((i, Err(e)));
+            }
+            return out;
+        }
+    };
+    let mut slots: Vec<Option<(usize, Controller<'_, _>, RunData)>> =
+        (0..legs).map(|_| None).collect();
+    loop {
+        for (s, slot) in slots.iter_mut().enumerate() {
+            if slot.is_some() || failed.load(Ordering::Relaxed) {
+                continue;
+            }
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(p) = plan.get(i) else { continue };
+            // Checked for every run before the workers start.
+            let Some(tr) = trajectories.get(p.run) else {
+                continue;
+            };
+            let h0 = tr.initial_height();
+            let started = batch.insert(s, h0).and_then(|_| {
+                Controller::new(
+                    robot,
+                    h0,
+                    trajectory_reference(tr, dt),
+                    run_seed(seed, p.run),
+                    p.run,
+                    p.row0,
+                    p.rows,
+                )
+            });
+            match started {
+                Ok(ctl) => *slot = Some((i, ctl, RunData::with_capacity(p.rows))),
+                Err(e) => {
+                    failed.store(true, Ordering::Relaxed);
+                    batch.remove(s);
+                    out.push((i, Err(e)));
+                }
+            }
+        }
+        if slots.iter().all(Option::is_none) {
+            return out;
+        }
+        for (s, slot) in slots.iter_mut().enumerate() {
+            let Some((i, ctl, _)) = slot else { continue };
+            let state = batch.state(s).unwrap_or_default();
+            match ctl.torque(&state) {
+                Ok(tau) => batch.set_torque(s, tau),
+                Err(e) => {
+                    failed.store(true, Ordering::Relaxed);
+                    out.push((*i, Err(e)));
+                    batch.remove(s);
+                    *slot = None;
+                }
+            }
+        }
+        batch.step();
+        for (s, slot) in slots.iter_mut().enumerate() {
+            let Some((i, ctl, data)) = slot else { continue };
+            let state = batch.state(s).unwrap_or_default();
+            let finished = match ctl.record(&state, data) {
+                Ok(()) if ctl.done() => Ok(std::mem::take(data)),
+                Ok(()) => continue,
+                Err(e) => Err(e),
+            };
+            if finished.is_err() {
+                failed.store(true, Ordering::Relaxed);
+            } else {
+                progress(ctl.rows);
+            }
+            out.push((*i, finished));
+            batch.remove(s);
+            *slot = None;
+        }
+    }
 }
