@@ -2,7 +2,7 @@
 # N m, N, kg. tests/python/test_stub.py checks that every public name of the built module is here
 # with the same parameters, and nothing more.
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from os import PathLike
 from typing import Any, final
 
@@ -170,9 +170,10 @@ def read_log(path: _Path, required: Sequence[str] | None = None,
 def write_log(path: _Path, columns: Mapping[str, _ArrayLike], overwrite: bool = False) -> None: ...
 def simulate(robot: Robot, trajectory: str | Sequence[_Trajectory], samples: int | None = None,
              seed: int = 0, effects: Mapping[str, float] | None = None,
-             runs: tuple[int, int] | None = None, joint_margin: float = 0.0) -> _Columns:
+             runs: tuple[int, int] | None = None, joint_margin: float = 0.0,
+             progress: Callable[[int], object] | None = None) -> _Columns:
     """`runs=(start, stop)` simulates only those planned runs (the rows they have in the whole
-    set)."""
+    set); `progress(rows)` is called with the rows of the runs finished since its last call."""
 def simulate_reference(robot: Robot, h_d: _ArrayLike, dh_d: _ArrayLike | None = None,
                        seed: int = 0, effects: Mapping[str, float] | None = None) -> _Columns: ...
 def simulate_lifted(robot: Robot, q1_d: _ArrayLike, q2_d: _ArrayLike, dq1_d: _ArrayLike | None = None,

@@ -53,6 +53,43 @@ def test_run_slices_match_the_whole(robot: object) -> None:
         grf_rs.simulate(robot, "sine-grid", 20000, 1, runs=(0, len(plan) + 1))
 
 
+def test_progress_reports_every_row_once_and_its_exception_stops(robot: object) -> None:
+    seen: list[int] = []
+    whole = grf_rs.simulate(robot, "random", 30000, 2, progress=seen.append)
+    assert sum(seen) == 30000 and all(n > 0 for n in seen)
+    assert whole["grf"].size == 30000
+
+    def refuse(rows: int) -> None:
+        raise RuntimeError(f"stop after {rows} rows")
+
+    with pytest.raises(RuntimeError, match="stop after"):
+        grf_rs.simulate(robot, "random", 400000, 2, progress=refuse)
+
+
+def test_cli_checks_the_output_before_simulating(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+
+    from grf_train.commands import simulate as cmd
+
+    def no_work(*args: object, **kwargs: object) -> dict:
+        raise AssertionError("simulated before checking --out")
+
+    monkeypatch.setattr(cmd, "simulate_columns", no_work)
+    parser = argparse.ArgumentParser()
+    cmd.add_arguments(parser)
+    (tmp_path / "there.npz").write_bytes(b"kept")
+    (tmp_path / "folder.csv").mkdir()
+    for out, error, words in ((tmp_path / "big.parquet", ValueError, "unknown log format"),
+                              (tmp_path / "big", ValueError, "no extension"),
+                              (tmp_path / "there.npz", FileExistsError, "--overwrite"),
+                              (tmp_path / "folder.csv", IsADirectoryError, "directory")):
+        args = parser.parse_args(["--samples", "1303309", "--out", str(out)])
+        with pytest.raises(error, match=words):
+            cmd.run(args)
+    assert (tmp_path / "there.npz").read_bytes() == b"kept"
+
+
 def test_trajectory_dicts_and_effects(robot: object) -> None:
     traj = [{"kind": "hold", "h": 0.3, "duration": 1.0},
             {"kind": "sine", "h0": 0.3, "amplitude": 0.05, "frequency": 1.0, "duration": 1.0}]

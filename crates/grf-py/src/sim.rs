@@ -1,7 +1,7 @@
 //! Bindings: sim (the rapier leg simulator).
 //!
 //! - `simulate(robot, trajectory, samples=None, seed=0, effects=None, runs=None,
-//!   joint_margin=0.0)` ->
+//!   joint_margin=0.0, progress=None)` ->
 //!   `{column: float64 array}` in the measured-log column order
 //!   (`t,q1,q2,dq1,dq2,tau1,tau2,grf,contact,grf_x,z_base,run,h_d,grf_true`). `trajectory` is a
 //!   set name (`sine-grid`, `random`, `cubic`, `mix`) or a list of trajectory dicts
@@ -9,7 +9,9 @@
 //!   "to", "move_time", "hold"}`, `{"kind": "hold", "h", "duration"}`, `{"kind": "sequence",
 //!   "parts": [...]}`; SI units). `samples=None` takes every row of a list (required for a set
 //!   name). `effects` (dict) is applied on top of the robot's own. `runs=(start, stop)`
-//!   simulates only those planned runs (same rows as in the whole dataset; for progress bars).
+//!   simulates only those planned runs (same rows as in the whole dataset). `progress`, a
+//!   callable, is called with the rows of the runs finished since its last call (for progress
+//!   bars); Ctrl-C (or an exception from `progress`) stops the simulation and is raised.
 //!   `joint_margin` (rad) plans a set's motions for joints that stay that far off their stops
 //!   (`leg_sim::trajectory_set_within`); the simulated robot keeps its stops.
 //!   The GIL is released while simulating; the columns move into numpy without a copy.
@@ -26,10 +28,13 @@
 //! - `trajectory_set(robot, name, samples, seed=0, joint_margin=0.0)` -> the set's trajectories
 //!   as dicts.
 
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Duration;
+
 use leg_model::{Robot, Trajectory};
 use leg_sim::{PlannedRun, SimError, SimOptions};
 use numpy::{AllowTypeChange, PyArray1, PyArrayLike1};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
@@ -202,10 +207,83 @@ fn prepare(
     Ok((r, trajectories, plan))
 }
 
+/// Simulate `plan` on a thread of its own (rayon's workers under it) with the GIL released;
+/// meanwhile this thread wakes every [`POLL`] to call `progress(rows)` with the rows of the runs
+/// finished since its last call and to let Python handle signals: an exception from either
+/// (Ctrl-C's `KeyboardInterrupt`) stops the simulation and is raised.
+fn run_planned(
+    py: Python<'_>,
+    robot: &Robot,
+    trajectories: &[Trajectory],
+    plan: &[PlannedRun],
+    seed: u64,
+    progress: Option<&Bound<'_, PyAny>>,
+) -> PyResult<leg_sim::RunData> {
+    let rows_done = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let mut raised: Option<PyErr> = None;
+    let over = AtomicBool::new(false);
+    let waiting = std::thread::current();
+    let result = std::thread::scope(|scope| {
+        let sim = scope.spawn(|| {
+            let out = leg_sim::simulate_planned_batched(
+                robot,
+                trajectories,
+                plan,
+                seed,
+                &SimOptions::default(),
+                leg_sim::BATCH_LEGS,
+                &stop,
+                |n| {
+                    rows_done.fetch_add(n, Ordering::Relaxed);
+                },
+            );
+            over.store(true, Ordering::Release);
+            waiting.unpark();
+            out
+        });
+        let mut shown = 0usize;
+        loop {
+            let finished = py.detach(|| {
+                if !over.load(Ordering::Acquire) {
+                    std::thread::park_timeout(POLL);
+                }
+                over.load(Ordering::Acquire)
+            });
+            let n = rows_done.load(Ordering::Relaxed);
+            if raised.is_none() {
+                let step = py.check_signals().and_then(|()| match progress {
+                    Some(cb) if n > shown => cb.call1((n - shown,)).map(|_| ()),
+                    _ => Ok(()),
+                });
+                if let Err(e) = step {
+                    raised = Some(e);
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+            shown = n;
+            if finished {
+                break;
+            }
+        }
+        sim.join()
+    });
+    if let Some(e) = raised {
+        return Err(e);
+    }
+    match result {
+        Ok(r) => r.map_err(sim_err),
+        Err(_) => Err(PyRuntimeError::new_err("the simulation thread panicked")),
+    }
+}
+
+/// How often [`run_planned`] reports progress and checks for signals.
+const POLL: Duration = Duration::from_millis(100);
+
 /// Simulate the leg under the 1 kHz PD controller and return the measured-log columns as a
 /// dict of float64 arrays (s, rad, rad/s, N m, N; see the module docs for the columns).
 #[pyfunction]
-#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, runs = None, joint_margin = 0.0))]
+#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, runs = None, joint_margin = 0.0, progress = None))]
 #[allow(clippy::too_many_arguments)] // the Python keyword arguments, one each
 fn simulate<'py>(
     py: Python<'py>,
@@ -216,6 +294,7 @@ fn simulate<'py>(
     effects: Option<&Bound<'py, PyDict>>,
     runs: Option<(usize, usize)>,
     joint_margin: f64,
+    progress: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (r, trajectories, plan) = prepare(robot, trajectory, samples, seed, effects, joint_margin)?;
     let slice = match runs {
@@ -228,18 +307,7 @@ fn simulate<'py>(
             )));
         }
     };
-    let data = py
-        .detach(|| {
-            leg_sim::simulate_planned(
-                &r,
-                &trajectories,
-                slice,
-                seed,
-                &SimOptions::default(),
-                |_| {},
-            )
-        })
-        .map_err(sim_err)?;
+    let data = run_planned(py, &r, &trajectories, slice, seed, progress)?;
     let d = PyDict::new(py);
     for (name, values) in leg_sim::COLUMNS.iter().zip(data.columns) {
         d.set_item(*name, PyArray1::from_vec(py, values))?;

@@ -38,4 +38,7 @@ pub enum SimError {
         /// Rows the trajectories provide at the control period.
         available: usize,
     },
+    /// The caller stopped the simulation (its stop flag was set) before it finished.
+    #[error("simulation stopped before it finished")]
+    Stopped,
 }

@@ -485,6 +485,7 @@ pub fn simulate_planned(
     options: &SimOptions,
     progress: impl Fn(usize) + Sync,
 ) -> Result<RunData, SimError> {
+    let stop = AtomicBool::new(false);
     simulate_planned_batched(
         robot,
         trajectories,
@@ -492,11 +493,15 @@ pub fn simulate_planned(
         seed,
         options,
         BATCH_LEGS,
+        &stop,
         progress,
     )
 }
 
-/// [`simulate_planned`] with `legs` legs per world (at least 1).
+/// [`simulate_planned`] with `legs` legs per world (at least 1), stoppable from another
+/// thread: setting `stop` makes the workers end within one control period of simulated time
+/// and the call return [`SimError::Stopped`].
+#[allow(clippy::too_many_arguments)]
 pub fn simulate_planned_batched(
     robot: &Robot,
     trajectories: &[Trajectory],
@@ -504,6 +509,7 @@ pub fn simulate_planned_batched(
     seed: u64,
     options: &SimOptions,
     legs: usize,
+    stop: &AtomicBool,
     progress: impl Fn(usize) + Sync,
 ) -> Result<RunData, SimError> {
     robot.validate()?;
@@ -514,12 +520,11 @@ pub fn simulate_planned_batched(
         })?;
         trajectory.validate(robot, 0.0)?;
     }
-    let legs = legs.max(1);
+    // Every thread gets runs; no world has more slots than its share of the plan.
+    let workers = rayon::current_num_threads().min(plan.len()).max(1);
+    let legs = legs.min(plan.len().div_ceil(workers)).max(1);
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
-    let workers = rayon::current_num_threads()
-        .min(plan.len().div_ceil(legs))
-        .max(1);
     let done: Vec<Vec<(usize, Result<RunData, SimError>)>> = (0..workers)
         .into_par_iter()
         .map(|_| {
@@ -532,10 +537,14 @@ pub fn simulate_planned_batched(
                 legs,
                 &next,
                 &failed,
+                stop,
                 &progress,
             )
         })
         .collect();
+    if stop.load(Ordering::Relaxed) {
+        return Err(SimError::Stopped);
+    }
     let mut parts: Vec<Option<Result<RunData, SimError>>> = (0..plan.len()).map(|_| None).collect();
     for (i, r) in done.into_iter().flatten() {
         parts[i] = Some(r);
@@ -572,6 +581,7 @@ fn batch_worker(
     legs: usize,
     next: &AtomicUsize,
     failed: &AtomicBool,
+    stop: &AtomicBool,
     progress: &(impl Fn(usize) + Sync),
 ) -> Vec<(usize, Result<RunData, SimError>)> {
     let dt = robot.control_period;
@@ -621,7 +631,7 @@ fn batch_worker(
                 }
             }
         }
-        if slots.iter().all(Option::is_none) {
+        if slots.iter().all(Option::is_none) || stop.load(Ordering::Relaxed) {
             return out;
         }
         for (s, slot) in slots.iter_mut().enumerate() {

@@ -1,6 +1,8 @@
 //! Many legs in one rapier world ([`leg_sim::PlantBatch`], the dataset runner's batches) give
 //! the rows that one plant per run gives, bit for bit, for any batch size and thread count.
 
+use std::sync::atomic::AtomicBool;
+
 use leg_model::Robot;
 use leg_sim::run::run_into;
 use leg_sim::{
@@ -51,10 +53,40 @@ fn batched(
                 seed,
                 &SimOptions::default(),
                 legs,
+                &AtomicBool::new(false),
                 |_| {},
             )
         })
         .unwrap()
+}
+
+#[test]
+fn a_set_stop_flag_ends_the_dataset_with_stopped() {
+    let robot = Robot::seed();
+    let trajectories = trajectory_set(&robot, "random", 60_000, 1).unwrap();
+    let plan = plan_dataset(&trajectories, robot.control_period, 60_000).unwrap();
+    let stop = AtomicBool::new(false);
+    let finished = std::sync::atomic::AtomicUsize::new(0);
+    let r = simulate_planned_batched(
+        &robot,
+        &trajectories,
+        &plan,
+        1,
+        &SimOptions::default(),
+        2,
+        &stop,
+        |rows| {
+            // Stop as soon as the first run is in.
+            finished.fetch_add(rows, std::sync::atomic::Ordering::Relaxed);
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        },
+    );
+    assert!(matches!(r, Err(leg_sim::SimError::Stopped)), "{r:?}");
+    let rows = finished.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(
+        rows > 0 && rows < 60_000,
+        "stopped early: {rows} rows finished"
+    );
 }
 
 #[test]

@@ -30,7 +30,8 @@ from tqdm import tqdm
 NAME = "simulate"
 HELP = "simulate the leg (rapier) under the PD controller and write a measured log"
 SETS = ("sine-grid", "random", "cubic", "mix")
-CHUNKS = 20  # at most this many progress-bar steps (batches of runs simulated in parallel)
+#: Extensions of the log formats ``--out`` can take (``grf_rs.write_log``).
+OUT_FORMATS = (".csv", ".npz")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,25 +76,14 @@ def parse_effects(items: list[str]) -> dict[str, float]:
 def simulate_columns(robot: object, trajectory: str, samples: int, seed: int,
                      effects: dict[str, float], progress: bool = True,
                      joint_margin: float = 0.0) -> dict[str, np.ndarray]:
-    """Simulate in batches of runs (for the progress bar); same rows as one ``grf_rs.simulate``."""
+    """One ``grf_rs.simulate`` of the set (all cores, the runs batched in rapier worlds), with a
+    progress bar fed as runs finish."""
     import grf_rs
 
-    plan = grf_rs.simulation_plan(robot, trajectory, samples, seed, effects=effects,
-                                  joint_margin=joint_margin)
-    n = len(plan)
-    # Each batch runs in parallel over the cores: keep several runs per core in a batch.
-    step = max(1, -(-n // CHUNKS), 2 * (os.cpu_count() or 1))
-    parts: list[dict[str, np.ndarray]] = []
     with tqdm(total=samples, unit="rows", unit_scale=True, disable=not progress,
               desc=f"simulate {trajectory}") as bar:
-        for a in range(0, n, step):
-            b = min(n, a + step)
-            parts.append(grf_rs.simulate(robot, trajectory, samples, seed, effects=effects,
-                                         runs=(a, b), joint_margin=joint_margin))
-            bar.update(sum(plan[a:b]))
-    if len(parts) == 1:
-        return parts[0]
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        return grf_rs.simulate(robot, trajectory, samples, seed, effects=effects,
+                               joint_margin=joint_margin, progress=bar.update)
 
 
 def read_trajectory_file(path: str) -> dict:
@@ -139,9 +129,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--samples {args.samples}: must be positive")
     if args.seed < 0:
         raise ValueError(f"--seed {args.seed}: must be non-negative")
-    if Path(args.out).exists() and not args.overwrite:  # before the work, not after it
-        raise FileExistsError(f"{args.out} exists (use --overwrite to replace it)")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)  # likewise: not after simulating
+    check_out(args.out, args.overwrite)  # before the work, not after it
     effects = parse_effects(args.effect)
     robot = grf_rs.Robot.load(args.robot)
     start = time.perf_counter()
@@ -187,6 +175,23 @@ def run(args: argparse.Namespace) -> int:
         if summary["runs_at_stop"]:
             print(stop_note(summary))
     return 0
+
+
+def check_out(out: str, overwrite: bool) -> None:
+    """Refuse an ``--out`` that the log writer would refuse after the work: an unknown
+    extension, an existing file without ``overwrite``, a directory in its place, or a folder
+    this process cannot write to (created when missing)."""
+    path = Path(out)
+    if path.suffix.lower() not in OUT_FORMATS:
+        raise ValueError(f"--out {out}: unknown log format {path.suffix or '(no extension)'!r}; "
+                         f"use {' or '.join(OUT_FORMATS)}")
+    if path.is_dir():
+        raise IsADirectoryError(f"--out {out} is a directory")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists (use --overwrite to replace it)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not os.access(path.parent, os.W_OK):
+        raise PermissionError(f"--out {out}: cannot write to the folder {path.parent}")
 
 
 def stop_summary(cols: dict[str, np.ndarray], robot_spec: str) -> dict:
