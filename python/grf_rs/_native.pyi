@@ -171,9 +171,11 @@ def write_log(path: _Path, columns: Mapping[str, _ArrayLike], overwrite: bool = 
 def simulate(robot: Robot, trajectory: str | Sequence[_Trajectory], samples: int | None = None,
              seed: int = 0, effects: Mapping[str, float] | None = None,
              runs: tuple[int, int] | None = None, joint_margin: float = 0.0,
-             progress: Callable[[int], object] | None = None) -> _Columns:
+             progress: Callable[[int], object] | None = None,
+             out: str | PathLike[str] | None = None, overwrite: bool = False) -> _Columns:
     """`runs=(start, stop)` simulates only those planned runs (the rows they have in the whole
-    set); `progress(rows)` is called with the rows of the runs finished since its last call."""
+    set); `progress(rows)` is called with the rows of the runs finished since its last call;
+    `out` also writes the log there (format and existence checked before simulating)."""
 def simulate_reference(robot: Robot, h_d: _ArrayLike, dh_d: _ArrayLike | None = None,
                        seed: int = 0, effects: Mapping[str, float] | None = None) -> _Columns: ...
 def simulate_lifted(robot: Robot, q1_d: _ArrayLike, q2_d: _ArrayLike, dq1_d: _ArrayLike | None = None,

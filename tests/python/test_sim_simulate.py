@@ -66,6 +66,20 @@ def test_progress_reports_every_row_once_and_its_exception_stops(robot: object) 
         grf_rs.simulate(robot, "random", 400000, 2, progress=refuse)
 
 
+def test_simulate_writes_out_itself_and_checks_it_first(robot: object, tmp_path: Path) -> None:
+    out = tmp_path / "direct.npz"
+    cols = grf_rs.simulate(robot, "random", 4000, 9, out=str(out))
+    back = grf_rs.read_log(str(out), required=[])
+    assert list(back) == COLUMNS
+    assert all(back[k].tobytes() == cols[k].tobytes() for k in COLUMNS)
+    with pytest.raises(FileExistsError):
+        grf_rs.simulate(robot, "random", 4000, 9, out=str(out))
+    with pytest.raises(ValueError, match="unknown log format"):
+        grf_rs.simulate(robot, "random", 4000, 9, out=str(tmp_path / "x.parquet"))
+    again = grf_rs.simulate(robot, "random", 4000, 9, out=str(out), overwrite=True)
+    assert again["grf"].tobytes() == cols["grf"].tobytes()
+
+
 def test_cli_checks_the_output_before_simulating(tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     import argparse

@@ -1,7 +1,7 @@
 //! Bindings: sim (the rapier leg simulator).
 //!
 //! - `simulate(robot, trajectory, samples=None, seed=0, effects=None, runs=None,
-//!   joint_margin=0.0, progress=None)` ->
+//!   joint_margin=0.0, progress=None, out=None, overwrite=False)` ->
 //!   `{column: float64 array}` in the measured-log column order
 //!   (`t,q1,q2,dq1,dq2,tau1,tau2,grf,contact,grf_x,z_base,run,h_d,grf_true`). `trajectory` is a
 //!   set name (`sine-grid`, `random`, `cubic`, `mix`) or a list of trajectory dicts
@@ -12,6 +12,9 @@
 //!   simulates only those planned runs (same rows as in the whole dataset). `progress`, a
 //!   callable, is called with the rows of the runs finished since its last call (for progress
 //!   bars); Ctrl-C (or an exception from `progress`) stops the simulation and is raised.
+//!   `out=PATH` (`.csv` or `.npz`) also writes the log there, atomically as `write_log` does,
+//!   straight from the simulated columns; its format, and that it does not exist unless
+//!   `overwrite=True`, are checked before simulating.
 //!   `joint_margin` (rad) plans a set's motions for joints that stay that far off their stops
 //!   (`leg_sim::trajectory_set_within`); the simulated robot keeps its stops.
 //!   The GIL is released while simulating; the columns move into numpy without a copy.
@@ -283,7 +286,7 @@ const POLL: Duration = Duration::from_millis(100);
 /// Simulate the leg under the 1 kHz PD controller and return the measured-log columns as a
 /// dict of float64 arrays (s, rad, rad/s, N m, N; see the module docs for the columns).
 #[pyfunction]
-#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, runs = None, joint_margin = 0.0, progress = None))]
+#[pyo3(signature = (robot, trajectory, samples = None, seed = 0, effects = None, runs = None, joint_margin = 0.0, progress = None, out = None, overwrite = false))]
 #[allow(clippy::too_many_arguments)] // the Python keyword arguments, one each
 fn simulate<'py>(
     py: Python<'py>,
@@ -295,7 +298,18 @@ fn simulate<'py>(
     runs: Option<(usize, usize)>,
     joint_margin: f64,
     progress: Option<&Bound<'py, PyAny>>,
+    out: Option<std::path::PathBuf>,
+    overwrite: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    if let Some(path) = &out {
+        // What the writer would refuse after the work, refused before it.
+        leg_log::Format::of(path).map_err(crate::log::log_err)?;
+        if !overwrite && path.exists() {
+            return Err(crate::log::log_err(leg_log::LogError::Exists {
+                path: path.display().to_string(),
+            }));
+        }
+    }
     let (r, trajectories, plan) = prepare(robot, trajectory, samples, seed, effects, joint_margin)?;
     let slice = match runs {
         None => &plan[..],
@@ -308,11 +322,19 @@ fn simulate<'py>(
         }
     };
     let data = run_planned(py, &r, &trajectories, slice, seed, progress)?;
-    let d = PyDict::new(py);
-    for (name, values) in leg_sim::COLUMNS.iter().zip(data.columns) {
-        d.set_item(*name, PyArray1::from_vec(py, values))?;
-    }
-    Ok(d)
+    let Some(path) = out else {
+        let d = PyDict::new(py);
+        for (name, values) in leg_sim::COLUMNS.iter().zip(data.columns) {
+            d.set_item(*name, PyArray1::from_vec(py, values))?;
+        }
+        return Ok(d);
+    };
+    // Written from the simulated columns themselves (no copy through numpy), then moved there.
+    let log = data.into_log().map_err(sim_err)?;
+    let log = py
+        .detach(move || leg_log::write(&path, &log, overwrite).map(|()| log))
+        .map_err(crate::log::log_err)?;
+    crate::log::log_to_dict(py, log)
 }
 
 /// Simulate one run that tracks a sampled hip-height reference `h_d` (m) with rate `dh_d` (m/s;

@@ -75,15 +75,18 @@ def parse_effects(items: list[str]) -> dict[str, float]:
 
 def simulate_columns(robot: object, trajectory: str, samples: int, seed: int,
                      effects: dict[str, float], progress: bool = True,
-                     joint_margin: float = 0.0) -> dict[str, np.ndarray]:
+                     joint_margin: float = 0.0, out: str | None = None,
+                     overwrite: bool = False) -> dict[str, np.ndarray]:
     """One ``grf_rs.simulate`` of the set (all cores, the runs batched in rapier worlds), with a
-    progress bar fed as runs finish."""
+    progress bar fed as runs finish; with ``out``, the log is also written there (by Rust, from
+    the simulated columns)."""
     import grf_rs
 
     with tqdm(total=samples, unit="rows", unit_scale=True, disable=not progress,
               desc=f"simulate {trajectory}") as bar:
         return grf_rs.simulate(robot, trajectory, samples, seed, effects=effects,
-                               joint_margin=joint_margin, progress=bar.update)
+                               joint_margin=joint_margin, progress=bar.update, out=out,
+                               overwrite=overwrite)
 
 
 def read_trajectory_file(path: str) -> dict:
@@ -133,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
     effects = parse_effects(args.effect)
     robot = grf_rs.Robot.load(args.robot)
     start = time.perf_counter()
+    written = False
     if args.trajectory_file and not args.lifted:
         spec = read_trajectory_file(args.trajectory_file)
         if spec.get("kind") == "joint_multisine":
@@ -142,10 +146,15 @@ def run(args: argparse.Namespace) -> int:
     elif args.lifted:
         cols = simulate_lifted(robot, args.robot, args.samples, args.seed, effects, args.trajectory_file)
     else:
+        # The simulator writes the log itself (no copy of the columns through numpy); the
+        # time below then includes the write.
         cols = simulate_columns(robot, args.trajectory, args.samples, args.seed, effects,
-                                progress=not args.no_progress, joint_margin=args.joint_margin)
+                                progress=not args.no_progress, joint_margin=args.joint_margin,
+                                out=args.out, overwrite=args.overwrite)
+        written = True
     sim_s = time.perf_counter() - start
-    grf_rs.write_log(args.out, cols, overwrite=args.overwrite)
+    if not written:
+        grf_rs.write_log(args.out, cols, overwrite=args.overwrite)
     total_s = time.perf_counter() - start
     grf = cols["grf"]
     summary = {
