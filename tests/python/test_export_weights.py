@@ -97,14 +97,22 @@ def test_export_torchscript_cli(tmp_path: Path) -> None:
 
 
 def test_export_checkpoint_cli_with_bridge(tmp_path: Path) -> None:
-    ck = weights.save_checkpoint(tmp_path / "c.pt", stage1=weights.Mlp([14, 8, 1]))
-    bridge = weights.save_model(tmp_path / "b.safetensors", bridge=weights.Mlp([20, 8, 1]))
+    torch.manual_seed(3)
+    stage1, bridge_net = weights.Mlp([14, 8, 1]), weights.Mlp([20, 8, 1])
+    ck = weights.save_checkpoint(tmp_path / "c.pt", stage1=stage1)
+    bridge = weights.save_model(tmp_path / "b.safetensors", bridge=bridge_net)
     out = tmp_path / "both.safetensors"
     r = _cli("--checkpoint", str(ck), "--bridge", str(bridge), "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     back = weights.load_model(out)
     assert back["stage1"].sizes == [14, 8, 1] and back["bridge"].sizes == [20, 8, 1]
     assert back["info"]["bridge_source"] == str(bridge)
+    # Value by value: every exported weight is the one the checkpoint and the bridge file held.
+    for name, net in (("stage1", stage1), ("bridge", bridge_net)):
+        want, got = net.state_dict(), back[name].state_dict()
+        assert want.keys() == got.keys(), name
+        for key, value in want.items():
+            assert torch.equal(value.to(got[key].dtype), got[key]), f"{name}.{key}"
 
 
 def test_export_names_a_file_that_is_not_a_model(tmp_path: Path) -> None:

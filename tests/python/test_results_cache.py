@@ -31,8 +31,10 @@ def test_digest_follows_the_bytes(tmp_path: Path) -> None:
     assert digest(a) == digest(b)
     b.write_bytes(b"1,2,4\n")
     assert digest(a) != digest(b)
-    build = simulator_build()
-    assert len(build) == 16 and int(build, 16) >= 0
+    # The simulator's build is the digest of the extension Python actually loaded.
+    import grf_rs._native as native  # type: ignore[import-not-found]
+
+    assert simulator_build() == digest(Path(native.__file__))
 
 
 def test_a_step_runs_once_per_inputs(tmp_path: Path) -> None:

@@ -55,7 +55,11 @@ def test_stage1_train_then_evaluate(tmp_path: Path, capsys: pytest.CaptureFixtur
     for key in ("rmse", "mse", "r2", "n", "max_error"):
         assert key in res
     assert res["n"] == 6 * (1500 - 40)
-    assert res["rmse"] < 5.0 and (tmp_path / "e.png").exists()
+    # Against the trivial baseline, not a fixed figure: predicting the mean force scores the
+    # target's standard deviation (about 4.1 N here); three epochs must clearly beat it.
+    baseline = float(np.genfromtxt(log, delimiter=",", names=True)["grf"].std())
+    assert res["rmse"] < 0.7 * baseline and res["r2"] > 0.5, (res, baseline)
+    assert (tmp_path / "e.png").exists()
 
 
 def test_resume_refuses_a_checkpoint_of_another_run_and_keeps_it(

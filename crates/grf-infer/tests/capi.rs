@@ -21,12 +21,12 @@ use grf_infer::{GrfEstimator, JointState, TwoStageEstimator};
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
-/// A fresh directory for this test's files.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grf-capi-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh directory for this test's files, removed when dropped.
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("grf-capi-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 /// The paper-shaped two-stage model written to `dir`.
@@ -69,8 +69,9 @@ fn same(a: f64, b: f64) -> bool {
 
 #[test]
 fn rust_calls_give_the_estimator_numbers_without_allocating() {
-    let dir = scratch("rust");
-    let model = model_in(&dir);
+    let tmp = scratch("rust");
+    let dir = tmp.path();
+    let model = model_in(dir);
     let states = states();
     let want = expected(&model, &states);
     let mut err = [0 as c_char; 256];
@@ -120,12 +121,12 @@ fn rust_calls_give_the_estimator_numbers_without_allocating() {
         grf_estimator_close(est);
         grf_estimator_close(std::ptr::null_mut());
     }
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn open_refuses_with_a_message_naming_the_fault() {
-    let dir = scratch("open");
+    let tmp = scratch("open");
+    let dir = tmp.path();
     let bad = dir.join("bad.safetensors");
     std::fs::write(&bad, b"not a safetensors file").unwrap();
     for (path, needle) in [
@@ -150,7 +151,6 @@ fn open_refuses_with_a_message_naming_the_fault() {
         assert!(grf_estimator_open(absent.as_ptr(), std::ptr::null_mut(), 0).is_null());
         assert!(grf_estimator_open(std::ptr::null(), short.as_mut_ptr(), 6).is_null());
     }
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// `target/<profile>` of this test binary (`target/<profile>/deps/capi-<hash>`).
@@ -248,13 +248,14 @@ fn compile_and_run(compiler: &str, source: &str, dir: &Path, model: &Path, rows:
 
 #[test]
 fn c_program_and_cpp_example_give_the_estimator_numbers() {
-    let dir = scratch("c");
-    let model = model_in(&dir);
+    let tmp = scratch("c");
+    let dir = tmp.path();
+    let model = model_in(dir);
     let states = states();
-    let rows = write_rows(&dir, &states);
+    let rows = write_rows(dir, &states);
     let want = expected(&model, &states);
 
-    let c = compile_and_run("cc", "capi_test.c", &dir, &model, &rows);
+    let c = compile_and_run("cc", "capi_test.c", dir, &model, &rows);
     let mut lines = c.lines();
     let missing = lines.next().unwrap();
     assert!(missing.starts_with("missing: ") && missing.contains("grf-model.safetensors"));
@@ -267,7 +268,7 @@ fn c_program_and_cpp_example_give_the_estimator_numbers() {
     let again = parse(body[states.len()].trim_start_matches("reset: "));
     assert!(again.0 == want[0].0 && same(again.1, want[0].1));
 
-    let cpp = compile_and_run("c++", "ros2_control_read.cpp", &dir, &model, &rows);
+    let cpp = compile_and_run("c++", "ros2_control_read.cpp", dir, &model, &rows);
     let cpp: Vec<&str> = cpp.lines().collect();
     assert_eq!(cpp.len(), states.len());
     for (i, (line, w)) in cpp.iter().zip(&want).enumerate() {
@@ -277,5 +278,4 @@ fn c_program_and_cpp_example_give_the_estimator_numbers() {
             "C++ read() {i}: {g:?} vs {w:?}"
         );
     }
-    let _ = std::fs::remove_dir_all(dir);
 }

@@ -34,8 +34,8 @@ fn bench_json_has_medians_and_p99s() {
 
 #[test]
 fn bench_with_model_and_info() {
-    let dir = std::env::temp_dir().join(format!("grf-infer-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let p = dir.join("m.safetensors");
     std::fs::write(&p, common::paper_file()).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_grf-infer"))
@@ -67,5 +67,4 @@ fn bench_with_model_and_info() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("/nonexistent.safetensors"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -293,8 +293,8 @@ fn feature_specs_that_cannot_be_served() {
 fn from_file_names_the_file() {
     let e = TwoStageEstimator::from_file("/nonexistent/m.safetensors").unwrap_err();
     assert!(e.to_string().contains("/nonexistent/m.safetensors"));
-    let dir = std::env::temp_dir().join(format!("grf-infer-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let p = dir.join("bad.safetensors");
     std::fs::write(&p, b"garbage").unwrap();
     let s = TwoStageEstimator::from_file(&p).unwrap_err().to_string();
@@ -302,7 +302,6 @@ fn from_file_names_the_file() {
         s.contains("bad.safetensors") && s.contains("safetensors"),
         "{s}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -1,15 +1,15 @@
 //! The binary as acceptance runs it: `run --sim --fast`, `export`, a real-time `run --sim`,
 //! SIGTERM (safe stop, valid file) and kill -9 (readable up to the last complete chunk).
 
-use std::process::{Command, Stdio};
-use std::time::Duration;
+mod common;
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use common::child::{bin, spawn_running};
 
 use leg_driver::mcaplog::read_log;
 use leg_driver::record::Mode;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_leg-driver"))
-}
 
 /// A fresh directory for one test's files, removed when the test ends (also when it fails).
 fn scratch() -> tempfile::TempDir {
@@ -103,25 +103,16 @@ fn sigterm_stops_safely_and_kill9_leaves_a_readable_file() {
     let dir = scratch();
     // SIGTERM: safe stop, complete file.
     let log = dir.path().join("term.mcap");
-    let child = bin()
-        .args(["run", "--sim", "--duration", "30", "--no-realtime", "--log"])
-        .arg(&log)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(2500));
-    // SAFETY: signalling our own child.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGTERM);
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let running = spawn_running(
+        bin()
+            .args(["run", "--sim", "--duration", "30", "--no-realtime", "--log"])
+            .arg(&log),
+        "SIGTERM",
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("stop requested"));
+    running.signal(libc::SIGTERM);
+    let (status, stdout, stderr) = running.finish(Duration::from_secs(30));
+    assert!(status.success(), "{stderr}");
+    assert!(stdout.contains("stop requested"), "{stdout}");
     let c = read_log(&log).unwrap();
     assert!(c.complete);
     assert_eq!(c.ticks.last().unwrap().mode, Mode::Off);
@@ -129,14 +120,27 @@ fn sigterm_stops_safely_and_kill9_leaves_a_readable_file() {
 
     // kill -9: readable up to the last complete chunk.
     let log = dir.path().join("killed.mcap");
-    let mut child = bin()
-        .args(["run", "--sim", "--duration", "30", "--no-realtime", "--log"])
-        .arg(&log)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(3000));
+    let mut running = spawn_running(
+        bin()
+            .args(["run", "--sim", "--duration", "30", "--no-realtime", "--log"])
+            .arg(&log),
+        "kill -9",
+    );
+    // Kill once the file on disk holds more than 500 ticks, some of them past homing (its
+    // chunks are flushed as it runs).
+    let on_disk = |c: &leg_driver::mcaplog::LogContents| {
+        let running = c.ticks.iter().filter(|r| r.mode == Mode::Running).count();
+        c.ticks.len() > 500 && running > 100
+    };
+    let end = Instant::now() + Duration::from_secs(30);
+    while !read_log(&log).is_ok_and(|c| on_disk(&c)) {
+        assert!(
+            Instant::now() < end,
+            "the running driver's log never held 100 running ticks"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let child = &mut running.child;
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let c = read_log(&log).unwrap();

@@ -28,22 +28,31 @@ fn fuzz_load_cell_parser() {
     runner
         .run(&bytes, |input| {
             let mut p = LineParser::default();
-            let mut lines = 0usize;
+            let mut events = Vec::new();
             for &b in &input {
                 if let Some(ev) = p.feed(b) {
-                    lines += 1;
                     if let LineEvent::Value(v) = ev {
                         prop_assert!(v.unsigned_abs() < 1_000_000_000_000_000_000);
                     }
+                    events.push(ev);
                 }
             }
-            prop_assert!(lines <= input.iter().filter(|&&b| b == b'\n').count());
-            // Each complete short line agrees with the one-shot parser.
-            for line in input.split(|&b| b == b'\n') {
-                if line.len() <= MAX_LINE {
-                    let _ = parse_line(line);
-                }
-            }
+            // The streaming parser sees exactly what the one-shot parser says of each complete
+            // line: a reading, garbage, or (past MAX_LINE bytes) overlong; empty lines ignored.
+            let mut lines: Vec<&[u8]> = input.split(|&b| b == b'\n').collect();
+            lines.pop(); // the unterminated tail is not a line yet
+            let expected: Vec<LineEvent> = lines
+                .iter()
+                .filter(|line| !line.is_empty())
+                .map(|line| {
+                    if line.len() > MAX_LINE {
+                        LineEvent::Overlong
+                    } else {
+                        parse_line(line).map_or(LineEvent::Garbage, LineEvent::Value)
+                    }
+                })
+                .collect();
+            prop_assert_eq!(events, expected);
             Ok(())
         })
         .unwrap();

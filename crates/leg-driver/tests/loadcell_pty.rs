@@ -7,7 +7,8 @@ use std::io::Write;
 use std::os::fd::FromRawFd;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use leg_driver::loadcell::{LoadCell, LoadCellConfig, LoadCellError, Nulling};
 use leg_driver::rt::now_ns;
@@ -52,9 +53,29 @@ fn cfg(port: PathBuf, nulling: Nulling) -> LoadCellConfig {
     }
 }
 
+/// Wait (deadline 10 s) until the cell reports `want` N; returns its age then, s. A handshake on
+/// the published value, so the test does not depend on how fast the reader thread runs.
+fn wait_for_force(cell: &LoadCell, want: f64) -> f64 {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let got = cell.force(now_ns());
+        if let Some((f, age)) = got
+            && (f - want).abs() < 1e-9
+        {
+            return age;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "load cell never reported {want} N (last {got:?})"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 #[test]
 fn nulls_on_400_readings_then_reports_calibrated_force_despite_garbage() {
     let (mut master, _slave, path) = pty();
+    let (go, wait) = mpsc::channel::<()>();
     let writer = std::thread::spawn(move || {
         // 400 nulling readings around 1000 counts with garbage and an overlong line mixed in.
         let mut text = String::new();
@@ -67,32 +88,29 @@ fn nulls_on_400_readings_then_reports_calibrated_force_despite_garbage() {
             }
         }
         master.write_all(text.as_bytes()).unwrap();
-        std::thread::sleep(Duration::from_millis(300));
         // Now a load: 1200 counts -> 0.5 * (1200 - 1000) = 100 N; then "1100.75" -> 50 N.
+        wait.recv().unwrap();
         master.write_all(b"1200\n").unwrap();
-        std::thread::sleep(Duration::from_millis(300));
+        wait.recv().unwrap();
         master.write_all(b"garbage\n-\n1100.75\n").unwrap();
-        std::thread::sleep(Duration::from_millis(300));
         master
     });
     let mut cell = LoadCell::start(&cfg(path, Nulling::Lifted)).unwrap();
     // bias = 0 - 0.5 * 1000
     assert!((cell.bias + 500.0).abs() < 1e-9, "{}", cell.bias);
-    std::thread::sleep(Duration::from_millis(150));
-    let (f, age) = cell.force(now_ns()).unwrap();
-    assert!((f - 100.0).abs() < 1e-9, "{f}");
-    assert!(age < 1.0);
-    std::thread::sleep(Duration::from_millis(300));
-    let (f, _) = cell.force(now_ns()).unwrap();
-    assert!((f - 50.0).abs() < 1e-9, "{f}");
+    go.send(()).unwrap();
+    let age = wait_for_force(&cell, 100.0);
+    assert!(age < 1.0, "{age}");
+    go.send(()).unwrap();
+    wait_for_force(&cell, 50.0);
     let master = writer.join().unwrap();
     assert!(cell.counters.garbage.load(Ordering::Relaxed) >= 4);
     assert_eq!(cell.counters.overlong.load(Ordering::Relaxed), 1);
     assert_eq!(cell.counters.readings.load(Ordering::Relaxed), 402);
-    // The sensor goes silent: the value stays, its age grows.
+    // The sensor goes silent: the value stays, its age grows (a sleep bounds it from below).
     std::thread::sleep(Duration::from_millis(200));
-    let (_, age) = cell.force(now_ns()).unwrap();
-    assert!(age >= 0.2, "{age}");
+    let (f, age) = cell.force(now_ns()).unwrap();
+    assert!((f - 50.0).abs() < 1e-9 && age >= 0.2, "{f} N, {age} s");
     cell.stop();
     drop(master);
 }
@@ -100,13 +118,12 @@ fn nulls_on_400_readings_then_reports_calibrated_force_despite_garbage() {
 #[test]
 fn known_load_nulling_sets_the_bias_to_match() {
     let (mut master, _slave, path) = pty();
+    let (go, wait) = mpsc::channel::<()>();
     let w = std::thread::spawn(move || {
-        std::thread::sleep(Duration::from_millis(50));
         let text: String = (0..10).map(|_| "200\n").collect();
         master.write_all(text.as_bytes()).unwrap();
-        std::thread::sleep(Duration::from_millis(100));
+        wait.recv().unwrap();
         master.write_all(b"300\n").unwrap();
-        std::thread::sleep(Duration::from_millis(300));
         master
     });
     let mut c = cfg(path, Nulling::Known);
@@ -115,9 +132,8 @@ fn known_load_nulling_sets_the_bias_to_match() {
     let cell = LoadCell::start(&c).unwrap();
     // 36 = 0.5 * 200 + bias -> bias = -64; 300 counts -> 86 N.
     assert!((cell.bias + 64.0).abs() < 1e-9);
-    std::thread::sleep(Duration::from_millis(200));
-    let (f, _) = cell.force(now_ns()).unwrap();
-    assert!((f - 86.0).abs() < 1e-9, "{f}");
+    go.send(()).unwrap();
+    wait_for_force(&cell, 86.0);
     drop(w.join().unwrap());
 }
 

@@ -3,33 +3,16 @@
 //! finish the log, and the output ends with `final mode: off`. The signal is sent once the driver says it is running (a handshake
 //! on its stderr), and every wait has a deadline.
 
-use std::io::{BufRead, BufReader, Read};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
+mod common;
+
+use std::io::Read;
+use std::process::Stdio;
+use std::time::Duration;
+
+use common::child::{bin, spawn_running, wait_within};
 
 use leg_driver::mcaplog::read_log;
 use leg_driver::record::Mode;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_leg-driver"))
-}
-
-/// Wait for the child to exit within `deadline`; kill it and fail otherwise.
-fn wait_within(child: &mut Child, deadline: Duration, what: &str) -> std::process::ExitStatus {
-    let end = Instant::now() + deadline;
-    loop {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            return s;
-        }
-        if Instant::now() > end {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{what}: still running after {deadline:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 /// How a test stops the run.
 enum Stop {
@@ -46,62 +29,25 @@ fn stop_with(how: Stop, name: &str) {
         .expect("temporary directory");
     let log = dir.path().join("run.mcap");
     let sock = dir.path().join("estop.sock");
-    let mut child = bin()
-        .args(["run", "--sim", "--duration", "20", "--no-realtime", "--log"])
-        .arg(&log)
-        .arg("--stop-socket")
-        .arg(&sock)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn leg-driver");
-    // Handshake: the driver writes "running" to stderr once the motors answered.
-    let stderr = child.stderr.take().expect("stderr");
-    let (tx, rx) = mpsc::channel::<String>();
-    let reader = std::thread::spawn(move || {
-        let mut all = String::new();
-        for line in BufReader::new(stderr).lines() {
-            let Ok(line) = line else { break };
-            all.push_str(&line);
-            all.push('\n');
-            let _ = tx.send(line);
-        }
-        all
-    });
-    let end = Instant::now() + Duration::from_secs(30);
-    loop {
-        let left = end.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(l) if l.starts_with("leg-driver: running:") => break,
-            Ok(_) => {}
-            Err(_) => {
-                let _ = child.kill();
-                panic!("{name}: the driver never said it was running");
-            }
-        }
-    }
+    let running = spawn_running(
+        bin()
+            .args(["run", "--sim", "--duration", "20", "--no-realtime", "--log"])
+            .arg(&log)
+            .arg("--stop-socket")
+            .arg(&sock)
+            .stdin(Stdio::null()),
+        name,
+    );
     match how {
-        // SAFETY: signalling our own child.
-        Stop::Signal(sig) => unsafe {
-            libc::kill(child.id() as i32, sig);
-        },
+        Stop::Signal(sig) => running.signal(sig),
         Stop::Socket => {
             use std::io::Write;
             let mut c = std::os::unix::net::UnixStream::connect(&sock).expect("connect");
             c.write_all(b"stop\n").expect("write to the stop socket");
         }
     }
-    let status = wait_within(&mut child, Duration::from_secs(30), name);
+    let (status, stdout, stderr) = running.finish(Duration::from_secs(30));
     assert!(!sock.exists(), "{name}: the stop socket was left behind");
-    let mut stdout = String::new();
-    child
-        .stdout
-        .take()
-        .expect("stdout")
-        .read_to_string(&mut stdout)
-        .expect("read stdout");
-    let stderr = reader.join().expect("stderr reader");
     assert!(status.success(), "{name}: {status:?}\n{stdout}\n{stderr}");
     assert!(
         stdout.trim_end().ends_with("final mode: off"),

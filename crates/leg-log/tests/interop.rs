@@ -54,8 +54,8 @@ fn a_wrong_separator_is_named() {
 
 #[test]
 fn time_is_checked_against_the_control_period() {
-    let d = std::env::temp_dir().join(format!("leg-log-interop-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
+    let tmp = tempdir("interop");
+    let d = tmp.path();
     let p = d.join("t.csv");
     let cases = [
         (rows(50, PERIOD), None),
@@ -95,13 +95,12 @@ fn time_is_checked_against_the_control_period() {
     let q = d.join("t.npz");
     write(&q, &log, true).unwrap();
     assert!(read(&q).unwrap_err().to_string().contains("t.npz"));
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn zero_byte_and_corrupt_npz_are_refused_by_name() {
-    let d = std::env::temp_dir().join(format!("leg-log-npz-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
+    let tmp = tempdir("npz");
+    let d = tmp.path();
     for (name, bytes) in [
         ("empty.npz", &b""[..]),
         ("junk.npz", &b"PK\x03\x04junk"[..]),
@@ -111,12 +110,12 @@ fn zero_byte_and_corrupt_npz_are_refused_by_name() {
         let msg = read(&p).unwrap_err().to_string();
         assert!(msg.contains(name) && msg.contains("npz"), "{msg}");
     }
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn time_may_restart_where_a_new_run_starts() {
-    let d = tempdir("runs");
+    let tmp = tempdir("runs");
+    let d = tmp.path();
     let p = d.join("runs.csv");
     // two runs of 20 rows, each with its own time from 0
     let body: String = (0..40)
@@ -138,11 +137,12 @@ fn time_may_restart_where_a_new_run_starts() {
         msg.contains("row 21") && msg.contains("does not increase"),
         "{msg}"
     );
-    let _ = std::fs::remove_dir_all(&d);
 }
 
-fn tempdir(what: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("leg-log-{what}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory for one test's files, removed when dropped.
+fn tempdir(what: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("leg-log-{what}-"))
+        .tempdir()
+        .unwrap()
 }

@@ -1,14 +1,13 @@
 //! Measured-log files: round trips, errors naming file/row/column, atomic writes.
 
-use std::path::PathBuf;
-
 use leg_log::{Log, LogError, REQUIRED, parse_csv, read, read_with, write};
 
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("leg-log-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory for one test's files, removed when dropped.
+fn tmpdir(tag: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("leg-log-{tag}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn sample(rows: usize) -> Log {
@@ -37,7 +36,8 @@ fn sample(rows: usize) -> Log {
 
 #[test]
 fn csv_and_npz_round_trip_exactly() {
-    let d = tmpdir("rt");
+    let tmp = tmpdir("rt");
+    let d = tmp.path();
     let log = sample(1234);
     for ext in ["csv", "npz"] {
         let p = d.join(format!("a.{ext}"));
@@ -47,16 +47,16 @@ fn csv_and_npz_round_trip_exactly() {
         assert_eq!(back.column("grf").unwrap()[3], 36.6 + 0.003);
     }
     // No temporary files left behind.
-    let left: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
+    let left: Vec<_> = std::fs::read_dir(d).unwrap().collect();
     assert_eq!(left.len(), 2);
     let text = std::fs::read_to_string(d.join("a.csv")).unwrap();
     assert!(text.starts_with("t,q1,q2,dq1,dq2,tau1,tau2,grf,contact,run\n"));
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn refuses_to_overwrite_unless_asked() {
-    let d = tmpdir("ow");
+    let tmp = tmpdir("ow");
+    let d = tmp.path();
     let p = d.join("a.csv");
     write(&p, &sample(3), false).unwrap();
     let e = write(&p, &sample(5), false).unwrap_err();
@@ -64,7 +64,6 @@ fn refuses_to_overwrite_unless_asked() {
     assert_eq!(read(&p).unwrap().len(), 3, "untouched");
     write(&p, &sample(5), true).unwrap();
     assert_eq!(read(&p).unwrap().len(), 5);
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 fn err(text: &str) -> String {
@@ -113,7 +112,8 @@ fn errors_name_file_row_and_column() {
 
 #[test]
 fn read_errors_name_the_file() {
-    let d = tmpdir("rd");
+    let tmp = tmpdir("rd");
+    let d = tmp.path();
     let msg = read(d.join("missing.csv")).unwrap_err().to_string();
     assert!(msg.contains("missing.csv"), "{msg}");
     let msg = read(d.join("a.parquet")).unwrap_err().to_string();
@@ -130,18 +130,17 @@ fn read_errors_name_the_file() {
         .to_string();
     assert!(msg.contains("row 3") && msg.contains("`q1`"), "{msg}");
     assert!(!d.join("nan.csv").exists());
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn read_with_custom_requirements() {
-    let d = tmpdir("rw");
+    let tmp = tmpdir("rw");
+    let d = tmp.path();
     let p = d.join("est.csv");
     let log = Log::from_columns([("stage1".to_string(), vec![1.0, 2.0])]).unwrap();
     write(&p, &log, false).unwrap();
     assert!(read(&p).is_err());
     assert_eq!(read_with(&p, &["stage1"]).unwrap(), log);
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
@@ -168,7 +167,8 @@ fn optional_columns_may_hold_nan_required_ones_may_not() {
     assert_eq!(log.column("bridged").unwrap()[1], 1.5);
     assert_eq!(log.column("grf").unwrap(), &[7.0, 7.0]);
     // Same through the files (CSV and NPZ), including a write-read round trip.
-    let d = tmpdir("nan");
+    let tmp = tmpdir("nan");
+    let d = tmp.path();
     for ext in ["csv", "npz"] {
         let p = d.join(format!("drv.{ext}"));
         write(&p, &log, false).unwrap();
@@ -197,5 +197,4 @@ fn optional_columns_may_hold_nan_required_ones_may_not() {
     let text = format!("{h}0,1,2,3,4,5,6,7,inf,nan\n");
     let msg = parse_csv(&text, "drv.csv").unwrap_err().to_string();
     assert!(msg.contains("row 1") && msg.contains("`stage1`"), "{msg}");
-    std::fs::remove_dir_all(&d).unwrap();
 }

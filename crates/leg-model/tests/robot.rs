@@ -60,12 +60,11 @@ fn toml_round_trips() {
         "{text}"
     );
     assert_eq!(Robot::from_toml_str(&text).unwrap(), r);
-    let dir = std::env::temp_dir().join(format!("leg-model-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("robot.toml");
     r.save_toml(&path).unwrap();
     assert_eq!(Robot::load(path.to_str().unwrap()).unwrap(), r);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -129,8 +128,8 @@ fn urdf_merges_fixed_links_with_parallel_axis() {
         "<origin xyz=\"0 0 -0.1\" rpy=\"0 0 0\"/>\n      <mass value=\"0.221\"/>",
         1,
     );
-    let dir = std::env::temp_dir().join(format!("leg-model-urdf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("moved.urdf");
     std::fs::write(&path, moved).unwrap();
     let u = Robot::from_urdf_file(&path).unwrap();
@@ -143,7 +142,6 @@ fn urdf_merges_fixed_links_with_parallel_axis() {
     std::fs::write(&path, broken).unwrap();
     let msg = Robot::from_urdf_file(&path).unwrap_err().to_string();
     assert!(msg.contains("prismatic"), "{msg}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -230,45 +230,36 @@ fn bad_gains_are_rejected_with_their_name() {
     assert!(Observer::new("kalman", &robot, &[]).is_err());
 }
 
+/// The two tuning knobs act as observer theory says: the momentum observer's error falls as its
+/// bandwidth rises (its lag is 1/K), and a sliding-mode observer with a high rate chatters
+/// unless its boundary layer smooths the switching term.
 #[test]
-#[ignore]
-fn debug_sweep() {
+fn observer_gains_act_in_the_direction_theory_says() {
     let robot = Robot::seed();
     let data = trajectory(&robot, 3.0, 0.0);
     let truth: Vec<f64> = data[SKIP..].iter().map(|d| d.fz).collect();
-    for k in [100.0, 150.0, 300.0, 500.0, 1000.0] {
-        let mut mo = MomentumObserver::new(
-            &robot,
-            MomentumGains {
-                bandwidth: k,
-                warmup: 0,
-            },
-        )
-        .unwrap();
-        let m = run(&mut mo, &data);
-        println!(
-            "K {k}: {:.3} %",
-            100.0 * rms_error_over_swing(&m[SKIP..], &truth)
-        );
-    }
-    for rate in [50.0, 100.0, 400.0, 1000.0] {
-        for (filter, boundary) in [
-            (0.0, 0.0),
-            (0.002, 0.0),
-            (0.0, 1e-5),
-            (0.0, 1e-4),
-            (0.002, 1e-4),
-            (0.0, 1e-3),
-        ] {
-            let mut g = SmoGains::from_rate_bound(rate);
-            g.filter = filter;
-            g.boundary = boundary;
-            let mut o = SlidingModeObserver::new(&robot, g).unwrap();
-            let m = run(&mut o, &data);
-            println!(
-                "L {rate} filter {filter} boundary {boundary}: {:.3} %",
-                100.0 * rms_error_over_swing(&m[SKIP..], &truth)
-            );
-        }
-    }
+    let momentum = |bandwidth: f64| {
+        let gains = MomentumGains {
+            bandwidth,
+            warmup: 0,
+        };
+        let mut mo = MomentumObserver::new(&robot, gains).unwrap();
+        rms_error_over_swing(&run(&mut mo, &data)[SKIP..], &truth)
+    };
+    let errors: Vec<f64> = [100.0, 300.0, 1000.0].map(momentum).to_vec();
+    assert!(
+        errors.windows(2).all(|w| w[1] < 0.7 * w[0]),
+        "momentum observer error by bandwidth 100, 300, 1000 rad/s: {errors:?}"
+    );
+    let smo = |boundary: f64| {
+        let mut g = SmoGains::from_rate_bound(1000.0);
+        g.boundary = boundary;
+        let mut o = SlidingModeObserver::new(&robot, g).unwrap();
+        rms_error_over_swing(&run(&mut o, &data)[SKIP..], &truth)
+    };
+    let (hard, smooth) = (smo(0.0), smo(1e-3));
+    assert!(
+        smooth < 0.1 * hard,
+        "sliding-mode observer at rate 1000: {hard} without a boundary layer, {smooth} with 1e-3"
+    );
 }

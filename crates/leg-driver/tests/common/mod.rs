@@ -1,6 +1,8 @@
 //! Shared helpers of the integration tests (included with `mod common;`).
 #![allow(dead_code)]
 
+pub mod child;
+
 use leg_driver::app::{AnyBus, RunOptions, SimHandle, TrajectoryKind, prepare_sim_with};
 use leg_driver::can::mock::{Faults, MockControl};
 use leg_driver::config::Config;
