@@ -54,6 +54,29 @@ fn unsafe_configs_exit_non_zero_naming_the_field() {
             EXAMPLE.replace("baud = 115200", "baud = 0"),
             "loadcell.baud",
         ),
+        // Two motors on one CAN id would both obey the hip's frames.
+        (EXAMPLE.replacen("id = 2", "id = 1", 1), "motors.knee.id"),
+        // A direction other than +-1 scales the joint instead of mirroring it.
+        (
+            EXAMPLE.replacen("direction = 1.0", "direction = 0.5", 1),
+            "transmission.hip.direction",
+        ),
+        (
+            EXAMPLE.replacen("torque = \"13 N m\"", "torque = \"0 N m\"", 1),
+            "limits.hip.torque",
+        ),
+        (
+            EXAMPLE.replacen("torque = \"13 N m\"", "torque = \"-13 N m\"", 1),
+            "limits.hip.torque",
+        ),
+        (
+            EXAMPLE.replacen("velocity = \"30 rad/s\"", "velocity = \"0 rad/s\"", 1),
+            "limits.hip.velocity",
+        ),
+        (
+            EXAMPLE.replace("motor_timeout = \"5 ms\"", "motor_timeout = \"0 ms\""),
+            "watchdog.motor_timeout",
+        ),
     ] {
         let (ok, out) = check(&text);
         assert!(!ok, "{field}: accepted\n{out}");

@@ -41,10 +41,18 @@ fn fast_sim_run_then_export_to_measured_log_csv() {
     let c = read_log(&log).unwrap();
     assert!(c.complete && c.stats.is_some());
     assert!(c.ticks.iter().filter(|r| r.mode == Mode::Running).count() >= 2000);
-    // Standing on the ground: the simulated load cell carries the robot's weight on average.
+    // Standing on the ground: the simulated load cell carries the robot's weight on average
+    // (the sine's accelerations average out; a 10 % band catches a load-cell scale error).
     let running: Vec<_> = c.ticks.iter().filter(|r| r.mode == Mode::Running).collect();
     let mean = running.iter().map(|r| r.grf).sum::<f64>() / running.len() as f64;
-    assert!(mean > 20.0 && mean < 60.0, "mean grf {mean}");
+    let weight = leg_driver::config::Config::from_str(leg_driver::config::SIM_CONFIG, "sim", None)
+        .unwrap()
+        .robot
+        .weight();
+    assert!(
+        (mean - weight).abs() < 0.1 * weight,
+        "mean grf {mean} N, weight {weight} N"
+    );
 
     let out = bin()
         .arg("export")

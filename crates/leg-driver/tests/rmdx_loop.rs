@@ -81,7 +81,11 @@ fn rmdx_run_on_the_leg_simulator_reaches_running_without_faults() {
     assert!(recs.iter().all(|r| r.faults & fault::LATCHING == 0));
     // Standing on the ground: the simulated load cell sees the robot's weight.
     let mean = running.iter().map(|r| r.grf).sum::<f64>() / running.len() as f64;
-    assert!(mean > 10.0, "mean grf {mean}");
+    assert!(
+        (mean - robot.weight()).abs() < 0.1 * robot.weight(),
+        "mean grf {mean} N, weight {} N",
+        robot.weight()
+    );
     assert_eq!(sim.shared.bad_frames.load(Ordering::Relaxed), 0);
     assert_eq!(recs.last().unwrap().mode, Mode::Off);
 }
