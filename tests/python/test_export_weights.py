@@ -94,6 +94,19 @@ def test_export_torchscript_cli(tmp_path: Path) -> None:
     r = _cli("--torchscript", str(PT), "--out", str(out), "--force", "--check", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["stage1_max_rel_diff"] <= 1e-5
+    # Independently of the export's own check: the authors' file holds only fc1..fc9 (no
+    # forward); their network is those layers with swish between them (the paper's model 15).
+    import grf_rs
+
+    layers = dict(torch.jit.load(str(PT)).named_parameters())
+    x = np.random.default_rng(0).normal(size=(500, 14))
+    h = x
+    for i in range(1, 10):
+        h = h @ layers[f"fc{i}.weight"].detach().double().numpy().T + layers[f"fc{i}.bias"].detach().double().numpy()
+        if i < 9:
+            h = h / (1.0 + np.exp(-h))
+    got = np.asarray(grf_rs.Estimator(str(out)).stage1_rows(x)).ravel()
+    np.testing.assert_allclose(got, h.ravel(), rtol=1e-5, atol=1e-5)
 
 
 def test_export_checkpoint_cli_with_bridge(tmp_path: Path) -> None:
