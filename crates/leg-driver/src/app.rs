@@ -19,11 +19,12 @@ use crate::driver::{Driver, DriverError, DriverParts, ExitReason, LoopStats};
 use crate::estimators::{EstimatorError, EstimatorSet, ObserverFactory, build_estimators};
 use crate::loadcell::{LoadCell, LoadCellError};
 use crate::mcaplog::{LogError, LogProducer, LogReport, LogWriter, start_log};
+use crate::reference::{self, Reference};
 use crate::rt::{RealtimeStatus, make_realtime};
 use crate::sim::{LegSimPlant, SimMotorsSetup, SimPlant, SimShared, spawn_sim_motors};
 
 /// Trajectory kinds of `--trajectory`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TrajectoryKind {
     /// One sinusoid of the configured mean, amplitude and frequency, from rest at its top.
     Sine,
@@ -34,6 +35,9 @@ pub enum TrajectoryKind {
     SineGrid,
     /// Hold `h0`.
     Hold,
+    /// A trajectory file ([`crate::reference`]): a hip-height trajectory, or joint references
+    /// with `--lifted`.
+    File(PathBuf),
 }
 
 impl std::str::FromStr for TrajectoryKind {
@@ -44,20 +48,69 @@ impl std::str::FromStr for TrajectoryKind {
             "cubic" => Self::Cubic,
             "sine-grid" => Self::SineGrid,
             "hold" => Self::Hold,
+            _ if s.contains('.') || s.contains('/') || std::path::Path::new(s).exists() => {
+                Self::File(PathBuf::from(s))
+            }
             _ => {
                 return Err(format!(
-                    "unknown trajectory `{s}` (sine, cubic, sine-grid, hold)"
+                    "unknown trajectory `{s}` (sine, cubic, sine-grid, hold, or a trajectory file such as experiment_lifted.toml)"
                 ));
             }
         })
     }
 }
 
-/// Build the hip-height trajectory of `kind` lasting at least `duration` s.
+/// The reference of a run: the trajectory of a named kind, or a trajectory file read and
+/// checked ([`check_reference`]). A joint-space file needs `lifted`.
+pub fn build_reference(
+    cfg: &Config,
+    kind: &TrajectoryKind,
+    duration: f64,
+    lifted: bool,
+) -> Result<Reference, AppError> {
+    let r = match kind {
+        TrajectoryKind::File(path) => {
+            let r = reference::load(path).map_err(|e| AppError::Usage(e.to_string()))?;
+            if matches!(r, Reference::Joints(_)) && !lifted {
+                return Err(AppError::Usage(format!(
+                    "--trajectory {}: a joint-space trajectory needs --lifted (the leg held off the ground: with the foot down the joints cannot follow independent references)",
+                    path.display()
+                )));
+            }
+            check_reference(cfg, &r, duration)
+                .map_err(|e| AppError::Usage(format!("--trajectory {}: {e}", path.display())))?;
+            r
+        }
+        _ => Reference::Height(build_trajectory(cfg, kind.clone(), duration)),
+    };
+    Ok(r)
+}
+
+/// Check a reference against the configured joint limits and the robot's own (the narrower of
+/// the two), its rates against the configured velocity limits, and its length against the run's
+/// `duration` s, at the control period.
+pub fn check_reference(cfg: &Config, r: &Reference, duration: f64) -> Result<(), String> {
+    let l = &cfg.file.limits;
+    let rb = &cfg.robot;
+    let lower = [
+        l.hip.lower.get().max(rb.hip.lower),
+        l.knee.lower.get().max(rb.knee.lower),
+    ];
+    let upper = [
+        l.hip.upper.get().min(rb.hip.upper),
+        l.knee.upper.get().min(rb.knee.upper),
+    ];
+    let velocity = [l.hip.velocity.get(), l.knee.velocity.get()];
+    r.check(rb, cfg.period, duration, lower, upper, velocity)
+}
+
+/// Build the hip-height trajectory of `kind` lasting at least `duration` s (a
+/// [`TrajectoryKind::File`] is read by [`build_reference`]; here it holds `h0`).
 pub fn build_trajectory(cfg: &Config, kind: TrajectoryKind, duration: f64) -> Trajectory {
     let t = &cfg.file.trajectory;
     let h0 = t.h0.get();
     match kind {
+        TrajectoryKind::File(_) => Trajectory::Hold { h: h0, duration },
         // From rest at the top (homing goes there): no step in the reference rate, so no
         // torque kick when the motion starts.
         TrajectoryKind::Sine => Trajectory::Sine {
@@ -137,9 +190,16 @@ pub struct RunOptions {
     /// With --sim: run as fast as possible instead of real time.
     #[arg(long)]
     pub fast: bool,
-    /// Trajectory: sine | cubic | sine-grid | hold.
+    /// Trajectory: sine | cubic | sine-grid | hold, or a trajectory file (TOML, as
+    /// `grf-train close-loop` writes its experiments: a hip-height trajectory, or a
+    /// `joint_multisine` with --lifted), checked against the joint limits before the start.
     #[arg(long, default_value = "sine")]
     pub trajectory: TrajectoryKind,
+    /// The leg lifted: the carriage held on a stop, the foot never touching (joint
+    /// identification). With --sim the simulator holds the carriage; on the robot, hoist it
+    /// first (the load cell's `nulling = "lifted"` then reads its zero).
+    #[arg(long)]
+    pub lifted: bool,
     /// Time on the trajectory, s (homing and stopping come on top).
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
@@ -278,10 +338,24 @@ impl CanBus for AnyBus {
     }
 }
 
-/// Build the simulator run pieces with a given plant (tests pass their own plant).
+/// Build the simulator run pieces with a given plant (tests pass their own plant); the
+/// reference from `opts` ([`build_reference`]).
 pub fn prepare_sim_with(
     cfg: Config,
     opts: &RunOptions,
+    plant: Box<dyn SimPlant>,
+    estimators: EstimatorSet,
+    log: Option<LogProducer>,
+) -> Result<(Driver<AnyBus>, SimHandle), AppError> {
+    let reference = build_reference(&cfg, &opts.trajectory, opts.duration, opts.lifted)?;
+    prepare_sim_following(cfg, opts, reference, plant, estimators, log)
+}
+
+/// [`prepare_sim_with`] following `reference`.
+fn prepare_sim_following(
+    cfg: Config,
+    opts: &RunOptions,
+    reference: Reference,
     plant: Box<dyn SimPlant>,
     estimators: EstimatorSet,
     log: Option<LogProducer>,
@@ -308,12 +382,11 @@ pub fn prepare_sim_with(
     };
     let thread =
         spawn_sim_motors(setup, shared.clone()).map_err(|e| AppError::Sim(e.to_string()))?;
-    let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
     let loadcell = cfg.file.sim.loadcell.then(|| shared.loadcell.clone());
     let parts = DriverParts {
         bus: AnyBus::Mock(host),
         protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
-        trajectory,
+        trajectory: reference,
         duration: opts.duration,
         estimators,
         loadcell,
@@ -359,6 +432,8 @@ pub fn prepare(
             ));
         }
     };
+    // A bad trajectory file is refused before anything is started or written.
+    let reference = build_reference(&cfg, &opts.trajectory, opts.duration, opts.lifted)?;
     let mut notes = Vec::new();
     let model = opts
         .model
@@ -407,10 +482,18 @@ pub fn prepare(
                 .apply_assignment(e)
                 .map_err(|err| AppError::Usage(format!("--effect {e}: {err}")))?;
         }
-        let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
-        let h0 = trajectory.initial_height();
-        let plant = LegSimPlant::new(&robot, h0, cfg.file.sim.seed)
-            .map_err(|e| AppError::Sim(e.to_string()))?;
+        let plant = if opts.lifted {
+            let q0 = reference
+                .first_pose(&robot)
+                .map_err(|e| AppError::Usage(format!("--trajectory: {e}")))?;
+            notes.push(
+                "lifted: the simulated carriage is held on a stop, the foot in the air".into(),
+            );
+            LegSimPlant::lifted(&robot, q0, cfg.file.sim.seed)
+        } else {
+            LegSimPlant::new(&robot, reference.first_height(&robot), cfg.file.sim.seed)
+        }
+        .map_err(|e| AppError::Sim(e.to_string()))?;
         let active = robot.effects.active();
         if !active.is_empty() {
             notes.push(format!(
@@ -423,7 +506,9 @@ pub fn prepare(
             ));
         }
         let (log, log_writer) = start_logging(&cfg)?;
-        let (driver, sim) = match prepare_sim_with(cfg, opts, Box::new(plant), estimators, log) {
+        let prepared =
+            prepare_sim_following(cfg, opts, reference, Box::new(plant), estimators, log);
+        let (driver, sim) = match prepared {
             Ok(x) => x,
             Err(e) => {
                 discard_log(log_writer, log_path.as_deref());
@@ -452,12 +537,17 @@ pub fn prepare(
         }
     };
     let kind = cfg.file.motors.protocol;
-    let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
+    if opts.lifted {
+        notes.push(
+            "lifted: the robot must be hoisted with the carriage on its stop and the foot clear of everything it can reach"
+                .into(),
+        );
+    }
     let (log, log_writer) = start_logging(&cfg)?;
     let parts = DriverParts {
         bus: AnyBus::Socket(bus),
         protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
-        trajectory,
+        trajectory: reference,
         duration: opts.duration,
         estimators,
         loadcell: loadcell.as_ref().map(|l| l.latest.clone()),
@@ -516,6 +606,14 @@ fn run_metadata(
     meta.insert("mode".into(), if opts.sim { "sim" } else { "robot" }.into());
     meta.insert("fast".into(), opts.fast.to_string());
     meta.insert("effects".into(), opts.effects.join(","));
+    meta.insert("lifted".into(), opts.lifted.to_string());
+    meta.insert(
+        "trajectory".into(),
+        match &opts.trajectory {
+            TrajectoryKind::File(p) => p.display().to_string(),
+            k => format!("{k:?}").to_lowercase(),
+        },
+    );
     meta.insert(
         "model".into(),
         model.map(|m| m.display().to_string()).unwrap_or_default(),
@@ -650,6 +748,7 @@ pub fn bringup(
         sim: o.sim,
         fast: false,
         trajectory: TrajectoryKind::Hold,
+        lifted: false,
         duration: 0.0,
         log: None,
         overwrite: false,

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use leg_model::{JointState, Robot, Trajectory, kinematics};
+use leg_model::{JointState, Robot};
 use thiserror::Error;
 
 use crate::can::{CanBus, CanError, CanFrame};
@@ -22,6 +22,7 @@ use crate::latest::Latest;
 use crate::mcaplog::LogProducer;
 use crate::protocol::{DecodeError, MotorCommand, MotorProtocol, PollReply, Special};
 use crate::record::{Mode, TickRecord, fault};
+use crate::reference::Reference;
 use crate::rt::{now_ns, sleep_until_ns};
 use crate::safety::{GuardContext, Seen, Steps, Verdict, Window, guard_commands};
 use crate::signals;
@@ -90,8 +91,9 @@ pub struct DriverParts<B: CanBus> {
     pub protocols: [Box<dyn MotorProtocol>; 2],
     /// The checked configuration.
     pub config: Config,
-    /// Hip-height trajectory (time 0 = end of homing and settling).
-    pub trajectory: Trajectory,
+    /// The reference: a hip-height trajectory or joint references (time 0 = end of homing and
+    /// settling).
+    pub trajectory: Reference,
     /// Time to follow the trajectory, s.
     pub duration: f64,
     /// Estimators.
@@ -242,7 +244,7 @@ pub struct Driver<B: CanBus> {
     nan_ticks_limit: u32,
     loadcell_stale_s: f64,
     on_stale: StaleAction,
-    trajectory: Trajectory,
+    trajectory: Reference,
     soft_ticks: u64,
     homing_ticks: u64,
     settle_ticks: u64,
@@ -357,8 +359,7 @@ impl<B: CanBus> Driver<B> {
     /// [`Driver::run`]; may allocate. When anything fails after the first Enable went out, or
     /// a stop is requested meanwhile, both motors are sent Disable before the error returns.
     pub fn start(&mut self) -> Result<(), DriverError> {
-        let (h, _) = self.trajectory.sample(0.0);
-        self.q_first = clamp_reference(kinematics::inverse(&self.robot, h)?, &self.limits);
+        self.q_first = clamp_reference(self.trajectory.first_pose(&self.robot)?, &self.limits);
         let r = self.enable_and_wait();
         if r.is_err() {
             self.disable_now();
@@ -783,16 +784,11 @@ impl<B: CanBus> Driver<B> {
             return (
                 self.q_first,
                 [0.0; 2],
-                self.trajectory.sample(0.0).0,
+                self.trajectory.first_height(&self.robot),
                 t_traj,
             );
         }
-        let (h, dh) = self.trajectory.sample(t_traj);
-        let q = match kinematics::inverse(&self.robot, h) {
-            Ok(q) => q,
-            Err(_) => self.last_qd,
-        };
-        let dq = kinematics::inverse_velocity(&self.robot, h, dh).unwrap_or([0.0; 2]);
+        let (q, dq, h) = self.trajectory.sample(&self.robot, t_traj, self.last_qd);
         self.last_qd = q;
         (q, dq, h, t_traj)
     }

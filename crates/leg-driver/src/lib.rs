@@ -27,6 +27,7 @@ pub mod loadcell;
 pub mod mcaplog;
 pub mod protocol;
 pub mod record;
+pub mod reference;
 pub mod rt;
 pub mod safety;
 pub mod signals;

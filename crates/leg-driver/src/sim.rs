@@ -75,6 +75,22 @@ impl LegSimPlant {
         })
     }
 
+    /// The leg lifted ([`leg_sim::Plant::lifted`]: the carriage held on a stop, the foot never
+    /// touching) at rest at joint angles `q0` (rad), with the robot's effects; sensor noise
+    /// seeded by `seed`.
+    pub fn lifted(robot: &Robot, q0: [f64; 2], seed: u64) -> Result<Self, leg_sim::SimError> {
+        let plant = leg_sim::Plant::lifted(robot, q0, leg_sim::PlantConfig::default())?;
+        let mut sensors = leg_sim::Sensors::new(&robot.effects, robot.control_period, seed)?;
+        let s = plant.state();
+        let m = sensors.measure(&s);
+        let last = Self::convert(&s, &m);
+        Ok(Self {
+            plant,
+            sensors,
+            last,
+        })
+    }
+
     fn convert(s: &leg_sim::PlantState, m: &leg_sim::Measured) -> SimOutput {
         SimOutput {
             q: m.q,

@@ -34,7 +34,7 @@ fn a_driver_runs_against_the_emulated_motors_over_a_bus() {
     let parts = DriverParts {
         bus: AnyBus::Mock(host),
         protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
-        trajectory: build_trajectory(&cfg, TrajectoryKind::Sine, 1.0),
+        trajectory: build_trajectory(&cfg, TrajectoryKind::Sine, 1.0).into(),
         duration: 1.0,
         estimators: EstimatorSet::empty(),
         loadcell: None,

@@ -619,6 +619,7 @@ fn a_run_whose_disk_fills_up_ends_safely_and_reports_an_incomplete_log() {
         sim: true,
         fast: true,
         trajectory: TrajectoryKind::Sine,
+        lifted: false,
         duration: 1.0,
         log: None,
         overwrite: false,

@@ -8,7 +8,7 @@ use leg_driver::config::Config;
 fn sine_kinds_start_at_rest_and_have_no_rate_step() {
     let cfg = Config::builtin_sim().unwrap();
     for kind in [TrajectoryKind::Sine, TrajectoryKind::SineGrid] {
-        let tr = build_trajectory(&cfg, kind, 20.0);
+        let tr = build_trajectory(&cfg, kind.clone(), 20.0);
         let start_rate = tr.sample(0.0).1;
         assert!(
             start_rate.abs() < 1e-9,

@@ -297,7 +297,7 @@ fn driver_with_hip(
     let mut d = Driver::new(DriverParts {
         bus: leg_driver::app::AnyBus::Mock(host),
         protocols: [hip, mit(cfg.knee_ranges)],
-        trajectory: leg_driver::app::build_trajectory(&cfg, opts.trajectory, 3.0),
+        trajectory: leg_driver::app::build_trajectory(&cfg, opts.trajectory, 3.0).into(),
         duration: 3.0,
         estimators: EstimatorSet::empty(),
         loadcell: None,

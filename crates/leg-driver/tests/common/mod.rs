@@ -16,6 +16,7 @@ pub fn opts(duration: f64) -> RunOptions {
         sim: true,
         fast: true,
         trajectory: TrajectoryKind::Sine,
+        lifted: false,
         duration,
         log: None,
         overwrite: false,
