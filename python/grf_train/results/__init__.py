@@ -8,7 +8,10 @@ then writes ``docs/results.md`` with the figures copied to ``docs/results/``:
    held-out collector rows and the cubic moves first met 0.01 N is watched), and score it on
    held-out runs, the cubic moves and the authors' RaiSim validation sets;
 3. train the Sim2Real bridge with the default recipe (contiguous and random splits);
-4. the Table 4 and Table 5 sweeps.
+4. the Table 4 and Table 5 sweeps;
+5. the speed figures (``grf_train.results.speed``): the paper-size ``simulate`` acceptance form
+   timed as a whole, ``grf-infer bench`` (paper shapes, the results' models) and torch eager,
+   each with the host's load average.
 
 A step is skipped when its output exists and was made from the same inputs (a stamp next to
 it records them): a simulated log is redone when its command or the ``grf_rs`` build that
@@ -30,6 +33,7 @@ from grf_train.chatter import pd_chatter_note
 from grf_train.results.checks import error_budget, gate_check, static_check
 from grf_train.results.paths import ROOT, SHARED, SIM2REAL
 from grf_train.results.render import init_table, render
+from grf_train.results.speed import speed_section, speed_step
 from grf_train.results.steps import (
     SIM_SEED,
     TEST_ROWS,
@@ -59,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep-profile", choices=["quick", "full"], default="quick",
                    help="Table 4 budget per model (quick: 40 s, full: 240 s)")
     p.add_argument("--skip-sweeps", action="store_true")
+    p.add_argument("--skip-speed", action="store_true", help="leave out the speed figures")
     p.add_argument("--engine", choices=["local", "ray"], default="local")
     p.add_argument("--force", action="store_true",
                    help="redo every step, also those whose outputs exist with the same inputs")
@@ -129,9 +134,14 @@ def main(argv: list[str] | None = None) -> int:
                           *resume], args.force)
             sweeps["table4-init"] = init_table(work / "sweeps" / "table4.csv",
                                                vdir / "table4.csv")
+    speed = None if args.skip_speed else speed_step(
+        work / "speed", work / "stage1" / "stage1.safetensors", bdir / "bridge.safetensors",
+        build, args.force)
     doc.parent.mkdir(parents=True, exist_ok=True)
     text = render(args, s1, evals, br, sweeps, figs, (plain, plain_evals), quick)
     text = text.replace("## Sim2Real bridge", static_check(args.robot, sim) + "## Sim2Real bridge", 1)
+    if speed is not None:
+        text = text.rstrip("\n") + "\n\n" + speed_section(speed)
     # Paths relative to the repository (the document is read from a clone anywhere).
     text = text.replace(str(ROOT) + "/", "").replace(str(SHARED.resolve()) + "/", "../shared/")
     write_text_atomic(doc, text)
