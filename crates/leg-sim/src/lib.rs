@@ -9,11 +9,15 @@
 //!   `PlantState { t, q, dq, z, dz, grf: [fx, fz], contact }` (SI units). Physical effects
 //!   (joint Coulomb and viscous friction, guide friction, torque scale, extra base mass, knee
 //!   backlash) act inside. See [`plant`] for the model and solver settings.
+//! - [`PlantBatch`]: many independent legs of one robot in one rapier world, stepped together
+//!   (each leg's state bit for bit what a [`Plant`] of its own gives); the dataset runner's
+//!   worlds.
 //! - [`Sensors`]: sensing effects (state delay, encoder noise, load-cell lag and noise), usable
 //!   on their own by the driver's simulated motors.
 //! - [`simulate_run`] / [`simulate_dataset`]: the PD controller on Plant + Sensors, producing the
-//!   project's measured-log columns; datasets run in parallel with rayon and are bit-for-bit
-//!   deterministic for a seed. [`simulate_reference`] runs the same loop on an explicit sampled
+//!   project's measured-log columns; datasets run in parallel with rayon, [`BATCH_LEGS`] runs
+//!   per rapier world on each thread, and are bit-for-bit deterministic for a seed (whatever the
+//!   thread count or batch size). [`simulate_reference`] runs the same loop on an explicit sampled
 //!   hip-height reference (e.g. to replay a logged motion); [`simulate_lifted`] runs it on the
 //!   lifted leg (carriage held, foot in the air) tracking a joint-space reference.
 

@@ -1,5 +1,5 @@
 //! Closed-loop runs: the 1 kHz joint PD controller on [`Plant`] + [`Sensors`], and datasets of
-//! many runs in parallel.
+//! many runs in parallel (batches of legs in [`PlantBatch`] worlds, one per rayon worker).
 //!
 //! # Controller
 //! Every control period: the desired hip height `h_d(t)` and rate of the trajectory go through
