@@ -551,15 +551,25 @@ pub fn simulate_planned_batched(
     }
     // Runs are taken in plan order, and none is started after a failure: every run before the
     // first failed one has finished, so its error is the one a serial loop would meet first.
+    let parts = parts
+        .into_iter()
+        .zip(plan)
+        .map(|(part, p)| {
+            part.unwrap_or(Err(SimError::Parameter {
+                name: "plan",
+                reason: format!("run {} was not simulated", p.run),
+            }))
+        })
+        .collect::<Result<Vec<RunData>, SimError>>()?;
+    // One column per task: the copy into the dataset runs on every thread.
     let total = plan.iter().map(|p| p.rows).sum();
-    let mut out = RunData::with_capacity(total);
-    for part in parts {
-        let Some(part) = part else { break };
-        let part = part?;
-        for (c, p) in out.columns.iter_mut().zip(part.columns) {
-            c.extend_from_slice(&p);
+    let mut out = RunData::default();
+    out.columns.par_iter_mut().enumerate().for_each(|(c, col)| {
+        col.reserve_exact(total);
+        for part in &parts {
+            col.extend_from_slice(&part.columns[c]);
         }
-    }
+    });
     Ok(out)
 }
 
