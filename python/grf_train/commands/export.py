@@ -8,7 +8,13 @@ Sources, each read for its layers *and* activations (:mod:`grf_train.torch_impor
 * ``--state-dict SD.pt|SD.safetensors --activation A [--sizes 14,32,1]``: Linear layers in key
   order with the given activation (a state dict holds no graph);
 * ``--checkpoint C.pt``: a training checkpoint (``grf-ckpt/1``);
-* ``--weights W.safetensors``: an existing ``grf-mlp/1`` file to re-pack (e.g. with ``--bridge``).
+* ``--weights W.safetensors``: an existing ``grf-mlp/1`` file to re-pack (e.g. with ``--bridge``);
+* ``--from-onnx M.onnx``: an ONNX MLP (Gemm or MatMul+Add layers, the engine's activations;
+  :mod:`grf_train.onnx_import`), checked against the file run by onnxruntime.
+
+With ``--onnx`` the output is the two-stage estimator as one ONNX graph (``--out M.onnx``;
+:mod:`grf_train.onnx_export`) instead of safetensors, and ``--check`` also compares it, run by
+onnxruntime, with grf-infer on the same weights.
 
 A layer the engine cannot run (LayerNorm, GELU, a residual add, ...) is refused by name. The file
 is loaded back through the runtime before it is kept (so a wrong input width, lag or feature
@@ -38,8 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--state-dict", type=Path, help="state dict (torch.save .pt or plain .safetensors); needs --activation")
     src.add_argument("--checkpoint", type=Path, help="training checkpoint (grf-ckpt/1, torch.save dict)")
     src.add_argument("--weights", type=Path, help="existing grf-mlp/1 file (stage 1 and/or bridge)")
+    src.add_argument("--from-onnx", type=Path, help="ONNX MLP (Gemm or MatMul+Add layers with Relu, "
+                     "Tanh, Softsign or swish between them)")
     parser.add_argument("--bridge", type=Path, help="take the bridge from this grf-mlp/1 file or checkpoint")
-    parser.add_argument("--out", type=Path, required=True, help="output .safetensors path")
+    parser.add_argument("--out", type=Path, required=True, help="output .safetensors path (.onnx with --onnx)")
+    parser.add_argument("--onnx", action="store_true",
+                        help="write the two-stage estimator as one ONNX graph (stage 1 with its "
+                        "normalisation, prior and floor, then the bridge) instead of safetensors")
     parser.add_argument("--force", action="store_true", help="replace an existing output file (after the new one passes)")
     parser.add_argument("--activation", choices=weights.ACTIVATIONS,
                         help="activation of a state dict or of a parameters-only TorchScript archive "
@@ -48,7 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--features", help="stage-1 feature specification, JSON text or a JSON file "
                         f"(default {json.dumps(weights.STAGE1_FEATURES)})")
     parser.add_argument("--check", action="store_true",
-                        help="compare the written file, run through grf-infer, with the original model")
+                        help="compare the written file, run through grf-infer, with the original model "
+                        "(with --onnx also onnxruntime on the ONNX file with grf-infer)")
     parser.add_argument("--tolerance", type=float, default=exporting.TOLERANCE,
                         help="--check fails above this |engine - original| / max(1, |original|) "
                         f"(default {exporting.TOLERANCE:g})")
@@ -77,7 +89,8 @@ def _model(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], st
     """(model dict, references per stage, what the references are)."""
     from grf_train import torch_import
 
-    if args.activation is not None and (args.checkpoint or args.weights or args.exported):
+    if args.activation is not None and (args.checkpoint or args.weights or args.exported
+                                        or args.from_onnx):
         raise ValueError("--activation applies to --state-dict and --torchscript only (the other "
                          "sources name their activation)")
     if args.sizes is not None and not args.state_dict:
@@ -87,6 +100,10 @@ def _model(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], st
         imported = torch_import.from_torchscript(args.torchscript, args.activation)
     elif args.exported is not None:
         imported = torch_import.load_exported(args.exported)
+    elif args.from_onnx is not None:
+        from grf_train import onnx_import
+
+        imported = onnx_import.load_onnx(args.from_onnx)
     elif args.state_dict is not None:
         if args.activation is None:
             raise ValueError(f"{args.state_dict}: a state dict holds no activation: give --activation")
@@ -119,9 +136,20 @@ def _model(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], st
 def run(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.force:
         raise FileExistsError(f"{args.out} exists (use --force to overwrite)")
+    if args.onnx != (args.out.suffix == ".onnx"):
+        raise ValueError(f"--out {args.out}: " + ("--onnx writes an ONNX file, name it *.onnx"
+                                                  if args.onnx else
+                                                  "give --onnx to write ONNX (without it the "
+                                                  "output is safetensors, *.safetensors)"))
     model, refs, kind = _model(args)
-    summary = exporting.write_checked(args.out, model, refs, force=args.force,
-                                      tolerance=args.tolerance if args.check else None)
+    if args.onnx:
+        from grf_train import onnx_export
+
+        summary = onnx_export.write_onnx(args.out, model, refs, force=args.force, check=args.check,
+                                         tolerance=args.tolerance)
+    else:
+        summary = exporting.write_checked(args.out, model, refs, force=args.force,
+                                          tolerance=args.tolerance if args.check else None)
     if args.check:
         summary["reference"] = kind
     if args.json:
