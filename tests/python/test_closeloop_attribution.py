@@ -8,9 +8,9 @@ import os
 from pathlib import Path
 
 import pytest
-from grf_train.closeloop import testdata
 from grf_train.closeloop.logio import read_measured
 from grf_train.closeloop.pipeline import Options, run_joint
+from support import testdata
 
 FULL = os.environ.get("GRF_CLOSELOOP_FULL") == "1"
 SECONDS = 30.0 if FULL else 24.0

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomllib
-from grf_train.closeloop import testdata
+from support import testdata
 
 REQUIRED = ("effects", "rmse_before", "rmse_after", "r2_before", "r2_after", "unexplained")
 

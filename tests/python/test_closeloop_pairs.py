@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomllib
-from grf_train.closeloop import testdata
 from grf_train.closeloop.experiments import sample_joint_multisine
 from grf_train.closeloop.logio import read_measured
 from grf_train.closeloop.pipeline import Options, run_joint
+from support import testdata
 
 FULL = os.environ.get("GRF_CLOSELOOP_FULL") == "1"
 STANCE_S = 24.0

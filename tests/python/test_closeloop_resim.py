@@ -3,9 +3,9 @@
 import grf_rs
 import numpy as np
 import pytest
-from grf_train.closeloop import testdata
 from grf_train.closeloop.robot import load_params
 from grf_train.closeloop.update import hip_reference, resimulate
+from support import testdata
 
 
 def test_simulate_reference_follows_a_sampled_reference() -> None:

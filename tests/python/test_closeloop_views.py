@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from grf_train.closeloop import refsim, testdata
 from grf_train.closeloop.robot import load_params
 from grf_train.closeloop.views import compute_views
+from support import refsim, testdata
 
 
 def _check(cols: dict) -> None:

@@ -6,7 +6,8 @@ physical views, on the Rust dynamics, and effect signatures), :mod:`attribution`
 (fitting, ranking, deciding), :mod:`residual` (statistics and descriptions), :mod:`update`
 (robot file, re-simulation), :mod:`retrain` (stage 1 on the updated simulation),
 :mod:`signal_level` (two-column estimate logs), :mod:`bridge` (two-stage comparison),
-:mod:`refsim` (an independent numpy simulator, for tests), :mod:`pipeline`, :mod:`report`, :mod:`plots`.
+:mod:`pipeline`, :mod:`report`, :mod:`plots`. The independent numpy simulator the tests run it
+on lives with the tests (``tests/python/support/refsim.py``).
 
 ``report.json`` fields (all errors in N, on the held-out part unless said otherwise):
 

@@ -1,7 +1,7 @@
 """Close-the-loop robustness matrix: every vocabulary effect, two pairs, none and one effect out of
 the vocabulary, on logs from several sources, scored against the issue's criteria.
 
-``python -m grf_train.closeloop.matrix [--sources driver,refsim,sine-grid,random,cubic]
+``PYTHONPATH=tests/python python -m support.matrix [--sources driver,refsim,sine-grid,random,cubic]
 [--seconds 60] [--out DIR] [--json]``
 
 Sources: ``sine-grid``, ``random``, ``cubic``, ``mix`` (``grf_rs.simulate``, rapier, with those
@@ -23,9 +23,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from grf_train.closeloop import testdata
 from grf_train.closeloop.logio import leg_driver_binary, read_measured
 from grf_train.closeloop.pipeline import Options, run_joint
+
+from support import testdata
 
 CASES: list[dict[str, float]] = [
     {},
@@ -85,7 +86,7 @@ def score(truth: dict[str, float], report: dict) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m grf_train.closeloop.matrix", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m support.matrix", description=__doc__.split("\n\n")[0])
     ap.add_argument("--sources", default=",".join(SOURCES), help="comma-separated log sources")
     ap.add_argument("--seconds", type=float, default=60.0, help="log length, s")
     ap.add_argument("--seed", type=int, default=5)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from grf_train.closeloop.robot import RobotParams
 from grf_train.closeloop.signals import lag_filter
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from grf_train.closeloop import refsim
 from grf_train.closeloop.robot import load_params
+
+from support import refsim
 
 COLUMNS = ("t", "q1", "q2", "dq1", "dq2", "tau1", "tau2", "grf")
 NUISANCE = {"encoder_noise": 1e-4, "grf_noise": 0.2}
