@@ -24,41 +24,6 @@ def _copy_fig(src: str | Path, figs: Path) -> str:
     return f"results/{dst.name}"
 
 
-#: The figures of the last results run whose generated sines started at their mean height at
-#: full rate (phase 0, commit 23b10b9), for the before/after note.
-PHASE0_FIGURES = {"val_settled_stance": 0.06252, "sine_test_settled_stance": 0.07973,
-                  "quick_val": 0.06719, "quick_val_max": 3.36, "start_part": 0.686,
-                  "start_share": 55,
-                  # measured once the sines started at rest, with the 30-epoch profile of then
-                  "quick_val_rest30": 0.0098, "quick_val_max_rest30": 0.069}
-
-
-def rest_start_note(s1: dict, evals: dict, quick: tuple[dict, dict] | None) -> str:
-    """Markdown paragraph: the generated sines now start at rest; the figures before/after."""
-    old = PHASE0_FIGURES
-    now = [f"held-out settled stance {old['val_settled_stance']} -> "
-           f"{s1['val_settled_stance']['rmse']:.4g} N"]
-    test = (evals.get("sine-grid-test") or {}).get("settled_stance")
-    if test:
-        now.append(f"independent sine runs, settled stance {old['sine_test_settled_stance']} -> "
-                   f"{test['rmse']:.4g} N")
-    if quick is not None:
-        q = quick[0]["val"]
-        now.append(f"`--quick` held-out runs {old['quick_val']} -> {old['quick_val_rest30']} N "
-                   f"with the 30 epochs the profile then ran (max error {old['quick_val_max']} -> "
-                   f"{old['quick_val_max_rest30']} N), {q['rmse']:.4g} N with its "
-                   f"{quick[0]['epochs_done']} epochs (and coverage runs) now")
-    return ("Sine starts. The generated sinusoids (sine grid, random sines, mix, slow set) start "
-            "at rest at their top, `h0 + A cos(2 pi f t)` (`trajectory::REST_START`), as the "
-            "authors' trajectory generator does (their `CosTrajectoryGenerator`: "
-            "`A cos(2 pi f t) + h_ref - A`). They used to start at the mean height at full rate, "
-            "`h0 + A sin(2 pi f t)`: a step of `A 2 pi f` in the reference rate, which the PD "
-            "turns into a torque kick that the stiff contact rings to. With that start the 30 ms "
-            f"after each start held {old['start_share']} % of the settled-stance squared error "
-            f"on the test runs ({old['start_part']} N RMSE there). Same recipe and budget, "
-            "before -> after: " + "; ".join(now) + ".")
-
-
 def _at_epoch(epoch: int | None, seconds: float | None) -> str:
     return "not reached" if epoch is None else f"epoch {epoch}, {seconds:.0f} s"
 
@@ -215,23 +180,16 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
              "This recipe is not the paper's schedule (Algorithm 1, batch 16 from a 0.1 N^2 "
              "checkpoint, still the `train-stage1` default): a fixed batch of 1024 with a cosine "
              "learning-rate decay reaches a lower error in minutes here, where batch 16 takes "
-             "about 230 s per epoch. The slow runs (`grf_train.slowset`: holds, 2-50 mm sines "
+             "minutes per epoch. The slow runs (`grf_train.slowset`: holds, 2-50 mm sines "
              "at 0.05-1 Hz, 0.5-3 s cubic moves over 0.08-0.40 m) cover the near-static, "
              "low-height poses of the RaiSim sets that the sine grid (down to 0.09 m, up to "
              "20 rad/s, about 5 % flight) leaves thin. Settled stance sets the fit; the other rows "
              "(flight, the 100 ms after a touch-down, joint stops) are trained on at a loss "
              "weight of 1e-5: at full weight their impact spikes (about 2 kN at most with the "
              "1000 Hz contact), which 20 ms feature lags cannot resolve, dominate the loss; left "
-             "out entirely, the network says nothing useful in flight (in earlier runs, while "
-             "the generated sines still started at full rate, and without the floor below: 94 N "
-             "RMSE in the flight rows of the independent sine runs, against 4.6 N with the small "
-             "weight, for the same 0.080 N in their settled stance; the price of the weight, "
-             "same data and budget: RaiSim valid1 / valid2 0.0016 / 0.0066 N against "
-             "0.0008 / 0.0048 N for stance only). The exported "
-             "estimate is also floored at 0 N (`stage1.output_min`, a point foot only pushes): "
-             "when the floor was added, it took the flight/landing RMSE of the independent sine "
-             "runs from 5.25 to 4.36 N and their all-rows RMSE from 1.19 to 0.98 N, stance "
-             "unchanged.", "",
+             "out entirely, the network says nothing useful in flight (CHANGELOG.md has the "
+             "figures that chose the weight). The exported estimate is also floored at 0 N "
+             "(`stage1.output_min`, a point foot only pushes).", "",
              "Rows: *settled stance* = in contact with no flight in the previous 100 ms and "
              "no joint at its stop (within 0.02 rad of a limit of the robot file, from 5 ms "
              "before to 40 ms after; a stop's reaction torque is not in the motor torques, so "
@@ -288,7 +246,6 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
     for note in (s1.get("error_budget"), s1.get("pd_chatter")):
         if note:
             lines += [note, ""]
-    lines += [rest_start_note(s1, evals, quick), ""]
     if plain is not None:
         lines += ablation(s1, evals, *plain)
     if s1.get("armature"):
@@ -379,10 +336,8 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                       "without normalisation layers or residual connections, a stack that "
                       "deep trains slowly from the default initialisation. `sweep table4 --init "
                       "variance` (`grf_train.models.VARIANCE_GAIN`) lets most of them learn "
-                      "(below), but it cost the shallow softsign nets when measured (3x32: "
-                      "1.08 N in 60 s against 0.62 N with the default, on the sine grid of "
-                      "then, whose sines started at full rate), so the table stays on the "
-                      "default.",
+                      "(below), but it cost the shallow softsign nets when measured "
+                      "(CHANGELOG.md), so the table stays on the default.",
                       ""]
             if "table4-init" in sweeps:
                 lines += ["The 27-layer cells again with `--init variance`, same data and "
