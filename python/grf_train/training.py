@@ -122,6 +122,98 @@ def predict(model: MLP, x: torch.Tensor, batch: int = 65536) -> np.ndarray:
     return np.concatenate(out) if out else np.empty(0)
 
 
+def make_optimiser(model: MLP, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """Adam, or AdamW with ``cfg.weight_decay > 0``, at ``cfg.lr``."""
+    params = list(model.parameters())
+    if cfg.weight_decay > 0:
+        return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.Adam(params, lr=cfg.lr)
+
+
+def make_scheduler(opt: torch.optim.Optimizer, cfg: TrainConfig, steps_per_epoch: int
+                   ) -> torch.optim.lr_scheduler.LRScheduler | None:
+    """The learning-rate schedule of ``cfg.schedule`` (None: constant). ``onecycle`` steps per
+    batch, ``cosine`` per epoch."""
+    if cfg.schedule == "onecycle":
+        if cfg.adaptive:
+            raise ValueError("the onecycle schedule needs a fixed batch size")
+        return torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr,
+                                                   total_steps=cfg.epochs * steps_per_epoch)
+    if cfg.schedule == "cosine":
+        return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
+    if cfg.schedule != "constant":
+        raise ValueError(f"unknown schedule {cfg.schedule!r}: constant | onecycle | cosine")
+    return None
+
+
+@dataclass
+class _Run:
+    """What a run carries from epoch to epoch (and a checkpoint resumes)."""
+
+    best_state: dict
+    hist: History
+    batch: int
+    checkpoint: float
+    start_epoch: int = 0
+
+
+def _resume(resume: dict, model: MLP, opt: torch.optim.Optimizer,
+            sched: torch.optim.lr_scheduler.LRScheduler | None, gen: torch.Generator,
+            checkpoint_path: str | Path | None) -> _Run:
+    """Restore a run from the resume part of a checkpoint written by :func:`fit`."""
+    try:
+        model.load_state_dict(resume["model"])
+        opt.load_state_dict(resume["optimizer"])
+        if sched is not None and resume.get("scheduler") is not None:
+            sched.load_state_dict(resume["scheduler"])
+        gen.set_state(resume["rng"])
+        return _Run(resume["best_state"], History(**resume["history"]), resume["batch"],
+                    resume["checkpoint"], resume["epoch"] + 1)
+    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+        lines = str(exc).strip().splitlines()
+        why = lines[-1].strip() if lines else type(exc).__name__
+        raise ValueError(f"{checkpoint_path or 'the checkpoint'}: cannot resume this run from "
+                         f"it ({why}); resume with the network, schedule and batch it was "
+                         "trained with") from exc
+
+
+def train_epoch(model: MLP, opt: torch.optim.Optimizer,
+                sched: torch.optim.lr_scheduler.LRScheduler | None, cfg: TrainConfig,
+                x: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None, perm: torch.Tensor,
+                batch: int) -> float:
+    """One pass over the rows in the order ``perm``; returns the mean (weighted) loss on the
+    normalised output."""
+    model.train()
+    total, count = 0.0, 0
+    xn_all = (x - model.in_mean) / model.in_std
+    yn_all = (y - model.out_mean) / model.out_std
+    for i in range(0, len(x), batch):
+        idx = perm[i:i + batch]
+        sq = (model.forward_normalised(xn_all[idx]) - yn_all[idx]).pow(2)
+        loss = sq.mean() if w is None else (w[idx] * sq).sum() / w[idx].sum().clamp_min(1e-12)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if sched is not None and cfg.schedule == "onecycle":
+            sched.step()
+        total += float(loss.item()) * len(idx)
+        count += len(idx)
+    return total / count
+
+
+def _stop_reason(cfg: TrainConfig, hist: History, epoch: int, elapsed: float) -> str | None:
+    """Why training stops after ``epoch`` (``target``, ``patience``, ``time``), or None."""
+    if cfg.target_rmse > 0 and math.sqrt(hist.best_val_mse) < cfg.target_rmse \
+            and hist.seconds_to_target is None:
+        hist.seconds_to_target = elapsed
+        return "target"
+    if cfg.patience > 0 and epoch - hist.best_epoch >= cfg.patience:
+        return "patience"
+    if cfg.max_seconds > 0 and elapsed > cfg.max_seconds:
+        return "time"
+    return None
+
+
 def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
         x_val: torch.Tensor | None, y_val: torch.Tensor | None, cfg: TrainConfig,
         checkpoint_path: str | Path | None = None, progress: bool = True,
@@ -134,148 +226,89 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
     Normalisation must be set on the model beforehand. The loss is the MSE of the normalised
     output; with ``w_train`` (one non-negative weight per training row) each batch's loss is the
     weighted mean of the squared errors (and so is the reported ``train_mse``). Without
-    validation data the last epoch is kept. The checkpoint follows ``grf-ckpt/1``
-    (``grf_train.weights``): ``stage`` holds the best weights so far, so ``grf-train export
-    --checkpoint`` can use it after an interrupt; the rest resumes training.
-    With a stage-1 ``prior`` spec (``grf_train.prior``), ``y_*`` are the residuals the network
-    learns and the checkpoint records the spec, so the exported model adds the prior back;
-    ``output_min`` (N) is recorded likewise as the stage's output floor (training ignores it).
+    validation data the last epoch is kept. Each epoch writes the checkpoint to
+    ``checkpoint_path`` (:func:`grf_train.weights.save_training_checkpoint`, ``grf-ckpt/1``):
+    ``stage`` holds the best weights so far, so ``grf-train export --checkpoint`` can use it
+    after an interrupt; the rest resumes training (``resume``). With a stage-1 ``prior`` spec
+    (``grf_train.prior``), ``y_*`` are the residuals the network learns and the checkpoint
+    records the spec, so the exported model adds the prior back; ``output_min`` (N) is recorded
+    likewise as the stage's output floor (training ignores it).
     """
     cfg.check()
-    torch.manual_seed(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    params = list(model.parameters())
-    if cfg.weight_decay > 0:
-        opt: torch.optim.Optimizer = torch.optim.AdamW(params, lr=cfg.lr,
-                                                       weight_decay=cfg.weight_decay)
-    else:
-        opt = torch.optim.Adam(params, lr=cfg.lr)
     n = len(x_train)
     if n == 0:
         raise ValueError("no training rows")
     if w_train is not None and (len(w_train) != n or bool((w_train < 0).any())
                                 or not bool(torch.isfinite(w_train).all())):
         raise ValueError("w_train needs one finite, non-negative weight per training row")
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    opt = make_optimiser(model, cfg)
     batch = min(cfg.batch, n)
-    steps_per_epoch = math.ceil(n / batch)
-    sched: torch.optim.lr_scheduler.LRScheduler | None = None
-    if cfg.schedule == "onecycle":
-        if cfg.adaptive:
-            raise ValueError("the onecycle schedule needs a fixed batch size")
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr,
-                                                    total_steps=cfg.epochs * steps_per_epoch)
-    elif cfg.schedule == "cosine":
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
-    elif cfg.schedule != "constant":
-        raise ValueError(f"unknown schedule {cfg.schedule!r}: constant | onecycle | cosine")
+    sched = make_scheduler(opt, cfg, math.ceil(n / batch))
     out_var = float(model.out_std.item()) ** 2
-    hist = History()
-    checkpoint = cfg.checkpoint
-    start_epoch = 0
-    best_state = copy.deepcopy(model.state_dict())
-    if resume is not None:
-        try:
-            model.load_state_dict(resume["model"])
-            opt.load_state_dict(resume["optimizer"])
-            if sched is not None and resume.get("scheduler") is not None:
-                sched.load_state_dict(resume["scheduler"])
-            best_state = resume["best_state"]
-            hist = History(**resume["history"])
-            batch, checkpoint = resume["batch"], resume["checkpoint"]
-            start_epoch = resume["epoch"] + 1
-            gen.set_state(resume["rng"])
-        except (KeyError, RuntimeError, TypeError, ValueError) as exc:
-            lines = str(exc).strip().splitlines()
-            why = lines[-1].strip() if lines else type(exc).__name__
-            raise ValueError(f"{checkpoint_path or 'the checkpoint'}: cannot resume this run from "
-                             f"it ({why}); resume with the network, schedule and batch it was "
-                             "trained with") from exc
+    run = (_Run(copy.deepcopy(model.state_dict()), History(), batch, cfg.checkpoint)
+           if resume is None else _resume(resume, model, opt, sched, gen, checkpoint_path))
+    hist = run.hist
     t0 = time.perf_counter() - hist.seconds
-    bar = tqdm(range(start_epoch, cfg.epochs), desc=desc, disable=not progress, leave=False,
+    bar = tqdm(range(run.start_epoch, cfg.epochs), desc=desc, disable=not progress, leave=False,
                unit="epoch")
     for epoch in bar:
-        model.train()
         perm = torch.randperm(n, generator=gen)
-        total, count = 0.0, 0
-        xn_all = (x_train - model.in_mean) / model.in_std
-        yn_all = (y_train - model.out_mean) / model.out_std
-        for i in range(0, n, batch):
-            idx = perm[i:i + batch]
-            pred = model.forward_normalised(xn_all[idx])
-            sq = (pred - yn_all[idx]).pow(2)
-            if w_train is None:
-                loss = sq.mean()
-            else:
-                w = w_train[idx]
-                loss = (w * sq).sum() / w.sum().clamp_min(1e-12)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            if sched is not None and cfg.schedule == "onecycle":
-                sched.step()
-            total += float(loss.item()) * len(idx)
-            count += len(idx)
+        train_mse = train_epoch(model, opt, sched, cfg, x_train, y_train, w_train, perm,
+                                run.batch) * out_var
         if sched is not None and cfg.schedule == "cosine":
             sched.step()
             if cfg.max_seconds > 0:
                 anneal_by_time(opt, cfg, epoch + 1, time.perf_counter() - t0)
-        train_mse = total / count * out_var
-        rec = {"epoch": epoch, "batch": batch, "train_mse": train_mse,
+        rec = {"epoch": epoch, "batch": run.batch, "train_mse": train_mse,
                "lr": opt.param_groups[0]["lr"]}
         if x_val is not None and y_val is not None and len(x_val):
-            pv = predict(model, x_val)
-            val_mse = float(np.mean((pv - y_val.double().numpy()) ** 2))
-            rec["val_mse"] = val_mse
-            if val_mse < hist.best_val_mse:
-                hist.best_val_mse = val_mse
-                hist.best_epoch = epoch
-                best_state = copy.deepcopy(model.state_dict())
-        else:
-            hist.best_epoch = epoch
-            hist.best_val_mse = train_mse
-            best_state = copy.deepcopy(model.state_dict())
-        elapsed = time.perf_counter() - t0
-        rec["seconds"] = elapsed
+            rec["val_mse"] = float(np.mean((predict(model, x_val) - y_val.double().numpy()) ** 2))
+        score = rec.get("val_mse", train_mse)
+        if score < hist.best_val_mse or "val_mse" not in rec:
+            hist.best_val_mse, hist.best_epoch = score, epoch
+            run.best_state = copy.deepcopy(model.state_dict())
+        rec["seconds"] = hist.seconds = time.perf_counter() - t0
         hist.epochs.append(rec)
-        hist.seconds = elapsed
-        bar.set_postfix(batch=batch, train=f"{train_mse:.3g}",
+        bar.set_postfix(batch=run.batch, train=f"{train_mse:.3g}",
                         val=f"{rec.get('val_mse', float('nan')):.3g}")
-        # the paper's adaptive batch size
-        if cfg.adaptive and train_mse < checkpoint:
-            checkpoint *= cfg.checkpoint_factor
-            batch = min(batch * cfg.batch_factor, cfg.max_batch, n)
+        if cfg.adaptive and train_mse < run.checkpoint:  # the paper's adaptive batch size
+            run.checkpoint *= cfg.checkpoint_factor
+            run.batch = min(run.batch * cfg.batch_factor, cfg.max_batch, n)
         if checkpoint_path is not None:
-            atomic_save({"format": "grf-ckpt/1", stage: best_state,
-                         f"{stage}_arch": {"sizes": [model.n_in, *model.hidden, 1],
-                                           "activation": model.activation_name},
-                         f"{stage}_features": features,
-                         f"{stage}_prior": prior,
-                         f"{stage}_output_min": output_min,
-                         "info": {"epoch": epoch, "best_epoch": hist.best_epoch,
-                                  "best_val_mse": hist.best_val_mse},
-                         "model": model.state_dict(), "optimizer": opt.state_dict(),
-                         "scheduler": sched.state_dict() if sched is not None else None,
-                         "best_state": best_state, "history": hist.to_dict(),
-                         "batch": batch, "checkpoint": checkpoint, "epoch": epoch,
-                         "rng": gen.get_state(), "config": cfg.to_dict(),
-                         "arch": {"n_in": model.n_in, "hidden": model.hidden,
-                                  "activation": model.activation_name}},
-                        checkpoint_path)
+            _save(checkpoint_path, model, opt, sched, gen, cfg, run, epoch, stage, features,
+                  prior, output_min)
         if on_epoch is not None:
             on_epoch(epoch, model)
-        target_hit = cfg.target_rmse > 0 and math.sqrt(hist.best_val_mse) < cfg.target_rmse
-        if target_hit and hist.seconds_to_target is None:
-            hist.seconds_to_target = elapsed
-            hist.stopped = "target"
+        stop = _stop_reason(cfg, hist, epoch, hist.seconds)
+        if stop is not None:
+            hist.stopped = stop
             break
-        if cfg.patience > 0 and epoch - hist.best_epoch >= cfg.patience:
-            hist.stopped = "patience"
-            break
-        if cfg.max_seconds > 0 and elapsed > cfg.max_seconds:
-            hist.stopped = "time"
-            break
-    model.load_state_dict(best_state)
+    model.load_state_dict(run.best_state)
     return hist
+
+
+def _save(path: str | Path, model: MLP, opt: torch.optim.Optimizer,
+          sched: torch.optim.lr_scheduler.LRScheduler | None, gen: torch.Generator,
+          cfg: TrainConfig, run: _Run, epoch: int, stage: str, features: dict | None,
+          prior: dict | None, output_min: float | None) -> None:
+    """The epoch's checkpoint: the best weights as ``stage``, plus what resumes the run."""
+    from grf_train.weights import save_training_checkpoint
+
+    hist = run.hist
+    save_training_checkpoint(
+        path, stage, run.best_state,
+        {"sizes": [model.n_in, *model.hidden, 1], "activation": model.activation_name},
+        features=features, prior=prior, output_min=output_min,
+        info={"epoch": epoch, "best_epoch": hist.best_epoch, "best_val_mse": hist.best_val_mse},
+        resume={"model": model.state_dict(), "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict() if sched is not None else None,
+                "best_state": run.best_state, "history": hist.to_dict(), "batch": run.batch,
+                "checkpoint": run.checkpoint, "epoch": epoch, "rng": gen.get_state(),
+                "config": cfg.to_dict(),
+                "arch": {"n_in": model.n_in, "hidden": model.hidden,
+                         "activation": model.activation_name}})
 
 
 def model_from_checkpoint(ckpt: dict, best: bool = True) -> MLP:

@@ -24,7 +24,8 @@ a dict with these keys (any stage may be absent or ``None``)::
       ...                                   # anything else (epoch, optimiser state) is ignored
     }
 
-Use :func:`save_checkpoint` / :func:`load_checkpoint` rather than building the dict by hand.
+Use :func:`save_checkpoint` (finished networks), :func:`save_training_checkpoint` (a training
+run, with what resumes it) and :func:`load_checkpoint` rather than building the dict by hand.
 
 Feature helpers :func:`stage1_features` and :func:`bridge_features` build the network inputs from
 whole logs exactly as the Rust estimator does online (histories pre-filled with the first sample).
@@ -439,6 +440,39 @@ def save_checkpoint(
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return path
+
+
+def save_training_checkpoint(
+    path: str | os.PathLike[str],
+    stage: str,
+    state: Mapping[str, torch.Tensor],
+    arch: Mapping[str, Any],
+    *,
+    features: Mapping[str, Any] | None = None,
+    prior: Mapping[str, Any] | None = None,
+    output_min: float | None = None,
+    info: Mapping[str, Any] | None = None,
+    resume: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write the checkpoint of a training run (``grf-ckpt/1``, see the module doc) atomically.
+
+    ``stage`` (``stage1`` or ``bridge``) holds ``state``, the state dict of the best network so
+    far (a :class:`grf_train.models.MLP` or :class:`Mlp`, whose keys agree), with ``arch``
+    (``{"sizes": [...], "activation": ...}``), its features, prior spec and output floor (N);
+    ``resume`` is what continues the run (optimiser, schedule and generator states, history),
+    stored beside them and ignored by :func:`load_checkpoint`.
+    """
+    if stage not in STAGES:
+        raise ValueError(f"stage must be one of {', '.join(STAGES)}, got {stage!r}")
+    ckpt: dict[str, Any] = {"format": CHECKPOINT_FORMAT, stage: state,
+                            f"{stage}_arch": dict(arch), f"{stage}_features": features,
+                            f"{stage}_prior": prior, f"{stage}_output_min": output_min,
+                            "info": dict(info or {})}
+    ckpt.update(dict(resume or {}))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        torch.save(ckpt, tmp)
     return path
 
 
