@@ -55,7 +55,9 @@ pub enum ConfigError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum RobotSpec {
-    /// `"seed"`, or a path to a `leg_model` robot TOML file (relative to the config file).
+    /// What [`Robot::load`] takes (`"seed"`, `"default"`, `"authors"`, or a path to a
+    /// `leg_model` robot `.toml` or a `.urdf` file), a relative path taken relative to the
+    /// config file ([`Robot::load_relative`]).
     Name(String),
     /// The robot model inline.
     Inline(Box<Robot>),
@@ -476,6 +478,35 @@ pub struct DriverConfig {
     pub sim: SimConfig,
 }
 
+/// The message for a robot spec that [`Robot::load_relative`] refuses. A TOML parser message
+/// quotes the offending line; a wrong path (say a system file) must not be echoed, so the
+/// quoted source lines are left out and only the position and the reason stay.
+fn robot_load_error(spec: &str, e: &leg_model::ModelError) -> String {
+    use leg_model::ModelError;
+    match e {
+        ModelError::Toml { path, message } => {
+            let kept: Vec<&str> = message
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.contains('|'))
+                .collect();
+            format!(
+                "{path} is not a robot model TOML file: {}",
+                if kept.is_empty() {
+                    "parse error".to_string()
+                } else {
+                    kept.join(": ")
+                }
+            )
+        }
+        ModelError::Io { path, source } => format!("cannot read {path}: {source}"),
+        ModelError::InvalidField { field, .. } if field == "robot" => format!(
+            "{spec} is not a robot model (expected seed, default, authors, or a .toml or .urdf file)"
+        ),
+        other => other.to_string(),
+    }
+}
+
 /// A checked configuration with the robot model loaded and motor models resolved.
 #[derive(Debug, Clone)]
 pub struct Config {
@@ -523,31 +554,8 @@ impl Config {
         };
         let robot = match &file.robot {
             RobotSpec::Inline(r) => (**r).clone(),
-            RobotSpec::Name(n) if n == "seed" || n == "default" => Robot::seed(),
-            RobotSpec::Name(p) => {
-                let p = match base {
-                    Some(b) if Path::new(p).is_relative() => b.join(p),
-                    _ => PathBuf::from(p),
-                };
-                let t = std::fs::read_to_string(&p)
-                    .map_err(|e| field("robot", format!("cannot read {}: {e}", p.display())))?;
-                // The parser's own message quotes the offending line; a wrong path (say a
-                // system file) must not be echoed, so only the reason and the line number.
-                toml::from_str::<Robot>(&t).map_err(|e| {
-                    let line = e
-                        .span()
-                        .map(|sp| t[..sp.start.min(t.len())].lines().count().max(1));
-                    field(
-                        "robot",
-                        format!(
-                            "{} is not a robot model TOML file{}: {}",
-                            p.display(),
-                            line.map(|l| format!(" (line {l})")).unwrap_or_default(),
-                            e.message().lines().next().unwrap_or("parse error")
-                        ),
-                    )
-                })?
-            }
+            RobotSpec::Name(spec) => Robot::load_relative(spec, base)
+                .map_err(|e| field("robot", robot_load_error(spec, &e)))?,
         };
         robot
             .effects
@@ -1350,6 +1358,70 @@ mod tests {
             "{m}"
         );
         assert!(!m.contains("hunter2") && !m.contains("do-not-print"), "{m}");
+    }
+
+    #[test]
+    fn a_robot_toml_that_does_not_parse_is_not_echoed() {
+        let dir = tempfile::tempdir().unwrap();
+        let secret = dir.path().join("secret.toml");
+        std::fs::write(&secret, "hunter2:x:0:0:do-not-print:/root:/bin/sh\n").unwrap();
+        let text = EXAMPLE.replace(
+            "robot = \"seed\"",
+            &format!("robot = \"{}\"", secret.display()),
+        );
+        let m = err(&text);
+        assert!(
+            m.contains("field `robot`") && m.contains("not a robot model TOML file"),
+            "{m}"
+        );
+        assert!(m.contains("line 1"), "{m}");
+        assert!(!m.contains("hunter2") && !m.contains("do-not-print"), "{m}");
+    }
+
+    /// The authors' URDF, as the leg-model tests read it.
+    const URDF: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/peer/canine_leg_left.urdf"
+    );
+
+    #[test]
+    fn a_urdf_robot_loads_through_robot_load_relative_to_the_config() {
+        if !Path::new(URDF).is_file() {
+            eprintln!("skipped: {URDF} not present");
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::copy(URDF, dir.path().join("leg.urdf")).unwrap();
+        let text = EXAMPLE.replace("robot = \"seed\"", "robot = \"leg.urdf\"");
+        let c = Config::from_str(&text, "robot.toml", Some(dir.path())).unwrap();
+        assert_eq!(c.robot, Robot::load(URDF).unwrap());
+        // the same file by absolute path, and the built-in the URDF describes
+        let text = EXAMPLE.replace("robot = \"seed\"", &format!("robot = \"{URDF}\""));
+        assert_eq!(
+            Config::from_str(&text, "t.toml", None).unwrap().robot,
+            c.robot
+        );
+        let text = EXAMPLE.replace("robot = \"seed\"", "robot = \"authors\"");
+        let authors = Config::from_str(&text, "t.toml", Some(dir.path()))
+            .unwrap()
+            .robot;
+        assert_eq!(authors, Robot::authors());
+    }
+
+    #[test]
+    fn a_relative_robot_toml_resolves_against_the_config_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut robot = Robot::seed();
+        robot.name = "mine".into();
+        robot.save_toml(dir.path().join("mine.toml")).unwrap();
+        let text = EXAMPLE.replace("robot = \"seed\"", "robot = \"mine.toml\"");
+        let c = Config::from_str(&text, "robot.toml", Some(dir.path())).unwrap();
+        assert_eq!(c.robot, robot);
+        let m = err(&EXAMPLE.replace("robot = \"seed\"", "robot = \"no-such-robot.toml\""));
+        assert!(
+            m.contains("field `robot`") && m.contains("cannot read"),
+            "{m}"
+        );
     }
 
     fn rmdx(example: &str) -> String {

@@ -270,6 +270,21 @@ impl Robot {
         }
     }
 
+    /// [`Robot::load`] for a spec written in a file (a driver config, say): a relative path is
+    /// taken relative to `base`, the directory of that file (`None`: the working directory).
+    /// The built-in names are never paths.
+    pub fn load_relative(spec: &str, base: Option<&Path>) -> Result<Self, ModelError> {
+        match base {
+            Some(dir)
+                if !matches!(spec, "default" | "seed" | "authors")
+                    && Path::new(spec).is_relative() =>
+            {
+                Self::load(&dir.join(spec).to_string_lossy())
+            }
+            _ => Self::load(spec),
+        }
+    }
+
     /// Parse a robot from TOML text (the format [`Robot::to_toml_string`] writes) and validate
     /// it. Unknown and missing fields are errors that name the field.
     pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
