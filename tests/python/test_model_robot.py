@@ -126,3 +126,23 @@ def test_robot_pickles() -> None:
 
     robot = grf_rs.Robot.authors().with_effects({"hip_viscous": 0.02})
     assert pickle.loads(pickle.dumps(robot)) == robot
+
+
+@pytest.mark.parametrize("spec", ["default", "authors", "examples/custom-robot/robot.toml"])
+def test_to_dict_is_the_toml_tree_and_close_loop_reads_it(spec: str) -> None:
+    """One home for robot resolution: Python reads the fields of the robot Rust resolved
+    (``Robot.to_dict``), the same tree as its TOML, with no second parser of the file."""
+    import tomllib
+    from grf_train.closeloop.robot import load_params
+
+    root = Path(__file__).resolve().parents[2]
+    spec = str(root / spec) if spec.endswith(".toml") else spec
+    robot = grf_rs.Robot.load(spec)
+    tree = tomllib.loads(robot.to_toml())
+    assert robot.to_dict() == tree
+    p = load_params(spec)
+    assert p.name == tree["name"] and p.thigh.com == tree["thigh"]["com"]
+    assert p.knee_limits == (tree["knee"]["lower"], tree["knee"]["upper"])
+    assert p.knee_armature == tree["knee"]["rotor_inertia"] * tree["knee"]["gear_ratio"] ** 2
+    assert p.foot_friction == tree["foot_friction"] and p.effects == tree["effects"]
+    assert p.rs() is not None and p.rs().to_toml() == robot.to_toml()

@@ -111,6 +111,15 @@ impl PyRobot {
         self.inner.to_toml_string().map_err(model_err)
     }
 
+    /// Every field of the robot as nested dicts (the `leg_model::Robot` schema, SI units, the
+    /// same tree as the TOML text): for Python code that needs fields without a getter, with no
+    /// second parser of the robot file.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text =
+            serde_json::to_string(&self.inner).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
     /// Write the robot as a TOML file.
     fn save(&self, path: &str) -> PyResult<()> {
         self.inner.save_toml(path).map_err(model_err)

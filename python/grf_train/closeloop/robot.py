@@ -1,10 +1,10 @@
 """Robot parameters for close-the-loop: the robot file's values, and the ``grf_rs.Robot``.
 
 The analysis needs a few parameters of the robot file in Python (masses for the stance mask,
-PD gains to recover a reference, the effects); they are read from the robot's TOML text
-(``grf_rs.Robot.load(spec).to_toml()``, or the file itself). The dynamics themselves are the
-Rust ones: :meth:`RobotParams.rs` gives the same robot as a ``grf_rs.Robot``. Field names and
-units follow ``leg_model::Robot``.
+PD gains to recover a reference, the effects); they are read from the ``grf_rs.Robot`` that
+``leg_model::Robot::load`` resolved (``Robot.to_dict``: the Rust model's own fields, no second
+parser of the file). The dynamics themselves are the Rust ones: :meth:`RobotParams.rs` gives
+the same robot as a ``grf_rs.Robot``. Field names and units follow ``leg_model::Robot``.
 """
 
 from __future__ import annotations
@@ -12,8 +12,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from typing import Any
-
-import tomllib
 
 GRAVITY = 9.81
 
@@ -100,38 +98,47 @@ def _link(d: dict[str, Any]) -> LinkParams:
     )
 
 
+def params_from_robot(robot: Any, toml_text: str | None = None) -> RobotParams:
+    """The parameters of a ``grf_rs.Robot`` (its fields through ``Robot.to_dict``);
+    ``toml_text`` (default ``robot.to_toml()``) is kept as :attr:`RobotParams.toml_text`."""
+    d = robot.to_dict()
+    hip, knee = d["hip"], d["knee"]
+    effects = dict(EFFECT_DEFAULTS)
+    for k, v in (d.get("effects") or {}).items():
+        effects[k] = float(v)
+    p = RobotParams(
+        name=str(d["name"]),
+        base_mass=float(d["base_mass"]),
+        thigh=_link(d["thigh"]),
+        calf=_link(d["calf"]),
+        foot_radius=float(d["foot_radius"]),
+        hip_armature=float(hip["rotor_inertia"]) * float(hip["gear_ratio"]) ** 2,
+        knee_armature=float(knee["rotor_inertia"]) * float(knee["gear_ratio"]) ** 2,
+        gravity=float(d["gravity"]),
+        control_period=float(d["control_period"]),
+        kp=float(d["gains"]["kp"]),
+        kd=float(d["gains"]["kd"]),
+        torque_limit=float(hip["torque_limit"]),
+        hip_limits=(float(hip["lower"]), float(hip["upper"])),
+        knee_limits=(float(knee["lower"]), float(knee["upper"])),
+        foot_friction=float(d["foot_friction"]),
+        effects=effects,
+        toml_text=robot.to_toml() if toml_text is None else toml_text,
+    )
+    p.__dict__["_rs"] = robot
+    return p
+
+
 def params_from_toml(text: str) -> RobotParams:
-    """Parse a robot TOML text (the ``leg_model::Robot`` schema) into :class:`RobotParams`."""
+    """Robot TOML text (the ``leg_model::Robot`` schema, parsed and checked by Rust) as
+    :class:`RobotParams`; ValueError naming the field otherwise."""
+    import grf_rs
+
     try:
-        d = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+        robot = grf_rs.Robot.from_toml_str(text)
+    except ValueError as exc:
         raise ValueError(f"robot TOML: {exc}") from exc
-    try:
-        hip, knee = d["hip"], d["knee"]
-        effects = dict(EFFECT_DEFAULTS)
-        for k, v in (d.get("effects") or {}).items():
-            effects[k] = float(v)
-        return RobotParams(
-            name=str(d.get("name", "robot")),
-            base_mass=float(d["base_mass"]),
-            thigh=_link(d["thigh"]),
-            calf=_link(d["calf"]),
-            foot_radius=float(d["foot_radius"]),
-            hip_armature=float(hip["rotor_inertia"]) * float(hip["gear_ratio"]) ** 2,
-            knee_armature=float(knee["rotor_inertia"]) * float(knee["gear_ratio"]) ** 2,
-            gravity=float(d.get("gravity", GRAVITY)),
-            control_period=float(d.get("control_period", 0.001)),
-            kp=float(d.get("gains", {}).get("kp", 70.0)),
-            kd=float(d.get("gains", {}).get("kd", 2.5)),
-            torque_limit=float(hip.get("torque_limit", 13.0)),
-            hip_limits=(float(hip.get("lower", -math.inf)), float(hip.get("upper", math.inf))),
-            knee_limits=(float(knee.get("lower", -math.inf)), float(knee.get("upper", math.inf))),
-            foot_friction=float(d.get("foot_friction", math.inf)),
-            effects=effects,
-            toml_text=text,
-        )
-    except KeyError as exc:
-        raise ValueError(f"robot TOML: missing field {exc}") from exc
+    return params_from_robot(robot, text)
 
 
 def load_params(spec: str) -> RobotParams:
@@ -143,6 +150,4 @@ def load_params(spec: str) -> RobotParams:
         robot = grf_rs.Robot.load(spec)
     except (ValueError, OSError) as exc:
         raise ValueError(f"robot {spec!r}: {exc}") from exc
-    p = params_from_toml(robot.to_toml())
-    p.__dict__["_rs"] = robot
-    return p
+    return params_from_robot(robot)

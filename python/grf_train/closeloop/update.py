@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from grf_train.atomic import atomic_path
-from grf_train.closeloop.robot import EFFECT_DEFAULTS, RobotParams, params_from_toml
+from grf_train.closeloop.robot import EFFECT_DEFAULTS, RobotParams, params_from_robot
 
 
 def robot_effects(current: dict[str, float], identified: dict[str, float], dt: float) -> dict[str, float]:
@@ -44,9 +44,7 @@ def write_robot(p: RobotParams, effects: dict[str, float], path: Path) -> RobotP
     updated = p.rs().with_effects(dict(effects))
     with atomic_path(path, suffix=".toml") as tmp:
         updated.save(str(tmp))
-    out = params_from_toml(path.read_text())
-    out.__dict__["_rs"] = updated
-    return out
+    return params_from_robot(updated)
 
 
 def hip_reference(p: RobotParams, cols: dict[str, np.ndarray], dt: float = 0.001) -> np.ndarray:
