@@ -94,17 +94,38 @@ def test_export_torchscript_cli(tmp_path: Path) -> None:
     r = _cli("--torchscript", str(PT), "--out", str(out), "--force", "--check", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["stage1_max_rel_diff"] <= 1e-5
+    # Independently of the export's own check: the authors' file holds only fc1..fc9 (no
+    # forward); their network is those layers with swish between them (the paper's model 15).
+    import grf_rs
+
+    layers = dict(torch.jit.load(str(PT)).named_parameters())
+    x = np.random.default_rng(0).normal(size=(500, 14))
+    h = x
+    for i in range(1, 10):
+        h = h @ layers[f"fc{i}.weight"].detach().double().numpy().T + layers[f"fc{i}.bias"].detach().double().numpy()
+        if i < 9:
+            h = h / (1.0 + np.exp(-h))
+    got = np.asarray(grf_rs.Estimator(str(out)).stage1_rows(x)).ravel()
+    np.testing.assert_allclose(got, h.ravel(), rtol=1e-5, atol=1e-5)
 
 
 def test_export_checkpoint_cli_with_bridge(tmp_path: Path) -> None:
-    ck = weights.save_checkpoint(tmp_path / "c.pt", stage1=weights.Mlp([14, 8, 1]))
-    bridge = weights.save_model(tmp_path / "b.safetensors", bridge=weights.Mlp([20, 8, 1]))
+    torch.manual_seed(3)
+    stage1, bridge_net = weights.Mlp([14, 8, 1]), weights.Mlp([20, 8, 1])
+    ck = weights.save_checkpoint(tmp_path / "c.pt", stage1=stage1)
+    bridge = weights.save_model(tmp_path / "b.safetensors", bridge=bridge_net)
     out = tmp_path / "both.safetensors"
     r = _cli("--checkpoint", str(ck), "--bridge", str(bridge), "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     back = weights.load_model(out)
     assert back["stage1"].sizes == [14, 8, 1] and back["bridge"].sizes == [20, 8, 1]
     assert back["info"]["bridge_source"] == str(bridge)
+    # Value by value: every exported weight is the one the checkpoint and the bridge file held.
+    for name, net in (("stage1", stage1), ("bridge", bridge_net)):
+        want, got = net.state_dict(), back[name].state_dict()
+        assert want.keys() == got.keys(), name
+        for key, value in want.items():
+            assert torch.equal(value.to(got[key].dtype), got[key]), f"{name}.{key}"
 
 
 def test_export_names_a_file_that_is_not_a_model(tmp_path: Path) -> None:
