@@ -144,7 +144,8 @@ def _static_map(g: _Graph, x: str, prior: Any) -> str:
 
 
 def _stage1(g: _Graph, x: str, net: weights.Mlp, out: str) -> None:
-    y = _mlp(g, x, net, "stage1", out=None if (net.prior or net.output_min is not None) else out)
+    y = _mlp(g, x, net, "stage1",
+             out=None if (net.prior is not None or net.output_min is not None) else out)
     if net.prior is not None:
         y64 = g.op("Add", [g.op("Cast", [y], to=11), _static_map(g, x, net.prior)])
         y = g.op("Cast", [y64], to=1, out=None if net.output_min is not None else out)
@@ -157,7 +158,7 @@ def _bridge(g: _Graph, window: str, newest: str, net: weights.Mlp, drift_in: str
             period_ms: int) -> None:
     """``grf`` (and the drift state) from the window ``[N, C]`` whose last column is ``newest``."""
     gated = net.stance_min is not None
-    y = _mlp(g, window, net, "bridge", out=None if (gated or net.drift) else "grf")
+    y = _mlp(g, window, net, "bridge", out=None if (gated or net.drift is not None) else "grf")
     if net.drift is not None and drift_in is not None:
         d = net.drift
         x64 = g.op("Cast", [newest], to=11)
