@@ -87,10 +87,10 @@ fn nulls_on_400_readings_then_reports_calibrated_force_despite_garbage() {
                 text.push('\n');
             }
         }
+        // Then a load: 1200 counts -> 0.5 * (1200 - 1000) = 100 N (start returns once the
+        // first reading after nulling is published); later "1100.75" -> 50 N.
+        text.push_str("1200\n");
         master.write_all(text.as_bytes()).unwrap();
-        // Now a load: 1200 counts -> 0.5 * (1200 - 1000) = 100 N; then "1100.75" -> 50 N.
-        wait.recv().unwrap();
-        master.write_all(b"1200\n").unwrap();
         wait.recv().unwrap();
         master.write_all(b"garbage\n-\n1100.75\n").unwrap();
         master
@@ -98,7 +98,6 @@ fn nulls_on_400_readings_then_reports_calibrated_force_despite_garbage() {
     let mut cell = LoadCell::start(&cfg(path, Nulling::Lifted)).unwrap();
     // bias = 0 - 0.5 * 1000
     assert!((cell.bias + 500.0).abs() < 1e-9, "{}", cell.bias);
-    go.send(()).unwrap();
     let age = wait_for_force(&cell, 100.0);
     assert!(age < 1.0, "{age}");
     go.send(()).unwrap();
@@ -118,12 +117,10 @@ fn nulls_on_400_readings_then_reports_calibrated_force_despite_garbage() {
 #[test]
 fn known_load_nulling_sets_the_bias_to_match() {
     let (mut master, _slave, path) = pty();
-    let (go, wait) = mpsc::channel::<()>();
     let w = std::thread::spawn(move || {
-        let text: String = (0..10).map(|_| "200\n").collect();
+        // Ten nulling readings, then one more: start returns once it is published.
+        let text: String = (0..10).map(|_| "200\n").chain(["300\n"]).collect();
         master.write_all(text.as_bytes()).unwrap();
-        wait.recv().unwrap();
-        master.write_all(b"300\n").unwrap();
         master
     });
     let mut c = cfg(path, Nulling::Known);
@@ -132,7 +129,6 @@ fn known_load_nulling_sets_the_bias_to_match() {
     let cell = LoadCell::start(&c).unwrap();
     // 36 = 0.5 * 200 + bias -> bias = -64; 300 counts -> 86 N.
     assert!((cell.bias + 64.0).abs() < 1e-9);
-    go.send(()).unwrap();
     wait_for_force(&cell, 86.0);
     drop(w.join().unwrap());
 }
