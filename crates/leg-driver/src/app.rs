@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
 use leg_model::{Trajectory, trajectory};
@@ -14,12 +14,16 @@ use thiserror::Error;
 use crate::can::CanBus;
 use crate::can::mock::{MockBus, MockControl, mock_pair};
 use crate::can::socket::SocketBus;
+use crate::clock::Clock;
 use crate::config::{Config, ConfigError};
 use crate::driver::{Driver, DriverError, DriverParts, ExitReason, LoopStats};
 use crate::estimators::{EstimatorError, EstimatorSet, ObserverFactory, build_estimators};
+use crate::hardware::HardwareInterface;
+use crate::hardware::can::CanHardware;
 use crate::loadcell::{LoadCell, LoadCellError};
 use crate::mcaplog::{LogError, LogProducer, LogReport, LogWriter, start_log};
 use crate::rt::{RealtimeStatus, make_realtime};
+use crate::sensors::Sensors;
 use crate::sim::{LegSimPlant, SimMotorsSetup, SimPlant, SimShared, spawn_sim_motors};
 
 /// Trajectory kinds of `--trajectory`.
@@ -204,9 +208,9 @@ pub enum AppError {
 }
 
 /// A prepared run: the driver and everything that must live as long as it.
-pub struct Prepared<B: CanBus> {
+pub struct Prepared<H: HardwareInterface> {
     /// The loop.
-    pub driver: Driver<B>,
+    pub driver: Driver<H>,
     /// The log writer thread.
     pub log_writer: Option<LogWriter>,
     /// The log file (removed again when the start fails).
@@ -285,13 +289,11 @@ pub fn prepare_sim_with(
     plant: Box<dyn SimPlant>,
     estimators: EstimatorSet,
     log: Option<LogProducer>,
-) -> Result<(Driver<AnyBus>, SimHandle), AppError> {
+) -> Result<(Driver<CanHardware<AnyBus>>, SimHandle), AppError> {
     let (host, motors, control) = mock_pair(256, cfg.file.sim.seed.wrapping_add(17));
     host.bind_current_thread();
     let shared = Arc::new(SimShared::default());
-    let clock = opts
-        .fast
-        .then(|| Arc::new(AtomicU64::new(crate::rt::now_ns())));
+    let clock = Clock::new(opts.fast);
     let tr = cfg.file.transmission;
     let kind = cfg.file.motors.protocol;
     let setup = SimMotorsSetup {
@@ -301,7 +303,7 @@ pub fn prepare_sim_with(
         transmission: tr,
         plant,
         period: cfg.period,
-        logical_clock: clock.clone(),
+        logical_clock: clock.shared(),
         realtime_priority: (!opts.fast && !opts.no_realtime)
             .then_some(cfg.file.realtime.priority.saturating_sub(1)),
         motor_torque: [0.0; 2],
@@ -310,18 +312,24 @@ pub fn prepare_sim_with(
         spawn_sim_motors(setup, shared.clone()).map_err(|e| AppError::Sim(e.to_string()))?;
     let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
     let loadcell = cfg.file.sim.loadcell.then(|| shared.loadcell.clone());
+    let hardware = CanHardware::new(
+        AnyBus::Mock(host),
+        [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
+        &cfg,
+        &clock,
+    );
     let parts = DriverParts {
-        bus: AnyBus::Mock(host),
-        protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
+        hardware,
         trajectory,
         duration: opts.duration,
         estimators,
-        loadcell,
-        sim_truth: Some(shared.truth.clone()),
+        sensors: Sensors {
+            loadcell,
+            truth: Some(shared.truth.clone()),
+        },
         log,
-        fast: opts.fast,
+        clock,
         stop: Arc::new(AtomicBool::new(false)),
-        logical_clock: clock,
         config: cfg,
     };
     Ok((
@@ -338,7 +346,7 @@ pub fn prepare_sim_with(
 pub fn prepare(
     opts: &RunOptions,
     observer_factory: Option<&ObserverFactory>,
-) -> Result<Prepared<AnyBus>, AppError> {
+) -> Result<Prepared<CanHardware<AnyBus>>, AppError> {
     if opts.fast && !opts.sim {
         return Err(AppError::Usage("--fast needs --sim".into()));
     }
@@ -454,18 +462,25 @@ pub fn prepare(
     let kind = cfg.file.motors.protocol;
     let trajectory = build_trajectory(&cfg, opts.trajectory, opts.duration);
     let (log, log_writer) = start_logging(&cfg)?;
+    let clock = Clock::Real;
+    let hardware = CanHardware::new(
+        AnyBus::Socket(bus),
+        [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
+        &cfg,
+        &clock,
+    );
     let parts = DriverParts {
-        bus: AnyBus::Socket(bus),
-        protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
+        hardware,
         trajectory,
         duration: opts.duration,
         estimators,
-        loadcell: loadcell.as_ref().map(|l| l.latest.clone()),
-        sim_truth: None,
+        sensors: Sensors {
+            loadcell: loadcell.as_ref().map(|l| l.latest.clone()),
+            truth: None,
+        },
         log,
-        fast: false,
+        clock,
         stop: Arc::new(AtomicBool::new(false)),
-        logical_clock: None,
         config: cfg,
     };
     Ok(Prepared {
@@ -561,8 +576,8 @@ pub struct Outcome {
 }
 
 /// Start the motors, run the loop to its end, finish the log.
-pub fn execute<B: CanBus>(
-    mut p: Prepared<B>,
+pub fn execute<H: HardwareInterface>(
+    mut p: Prepared<H>,
     on_note: &mut dyn FnMut(&str),
 ) -> Result<Outcome, AppError> {
     for n in &p.notes {

@@ -1,36 +1,56 @@
-//! The 1 kHz loop: read replies, update the state, watchdogs and limits, reference (soft start
-//! at the pose read back at start with the gains ramping up from zero, homing, then the
-//! trajectory), PD, the output guard, send, estimators, log. After [`Driver::start`] nothing on the loop thread
-//! allocates, locks or does I/O other than the CAN bus itself (tested with a counting
-//! allocator).
+//! The 1 kHz loop, one line per stage, in the shape of ros2_control's:
+//!
+//! ```text
+//! hardware read -> supervisor -> controller -> hardware write -> estimators -> log
+//! ```
+//!
+//! - [`crate::hardware`]: the motors (lifecycle callbacks, `read`, `write`, the output guard
+//!   after encoding);
+//! - [`crate::supervisor`]: watchdogs, limits, NaN, load-cell staleness and the mode machine,
+//!   a pure `step`;
+//! - [`crate::reference`]: soft start at the pose read back, homing, the trajectory;
+//! - [`crate::controller`]: the command of the mode;
+//! - [`crate::estimators`]: the learned estimate and the observers, after the write so they do
+//!   not delay the command;
+//! - the log: one [`TickRecord`] per tick, with the sensors ([`crate::sensors`]) read beside.
+//!
+//! The loop's time comes from a [`Clock`]: real time on the robot, logical time in fast
+//! simulation. After [`Driver::start`] nothing on the loop thread allocates, locks or does I/O
+//! other than the CAN bus itself (tested with a counting allocator).
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use leg_model::{JointState, Robot, Trajectory, kinematics};
+use leg_model::{JointState, Trajectory};
 use thiserror::Error;
 
-use crate::can::{CanBus, CanError, CanFrame};
-use crate::config::{Config, ControlMode, StaleAction};
-use crate::control::{
-    Limits, check_state, clamp_reference, damping_command, host_pd, limit_torques, motor_gains,
-    motor_pd_commands, torque_command,
-};
+use crate::can::CanError;
+use crate::clock::Clock;
+use crate::config::Config;
+use crate::control::{Limits, torque_command};
+use crate::controller::{ControlOutput, Controller};
 use crate::estimators::EstimatorSet;
-use crate::latest::Latest;
+use crate::hardware::{Commands, HardwareInterface, HardwareState};
 use crate::mcaplog::LogProducer;
-use crate::protocol::{DecodeError, MotorCommand, MotorProtocol, PollReply, Special};
 use crate::record::{Mode, TickRecord, fault};
-use crate::rt::{now_ns, sleep_until_ns};
-use crate::safety::{GuardContext, Seen, Steps, Verdict, Window, guard_commands};
+use crate::reference::{RefSample, Reference};
+use crate::rt::now_ns;
+use crate::sensors::Sensors;
 use crate::signals;
 use crate::stats::Histogram;
-use crate::transmission::Transmission;
+pub use crate::supervisor::ExitReason;
+use crate::supervisor::{self, Inputs, LoadCellInput, SupervisorConfig, SupervisorState};
 
 /// Errors before the loop runs.
 #[derive(Debug, Error)]
 pub enum DriverError {
+    /// The link check before anything is sent failed.
+    #[error("bus check: the CAN controller is {state:?} (wiring, termination, bitrate?)")]
+    BusCheck {
+        /// The controller state found.
+        state: crate::can::BusState,
+    },
     /// A motor did not answer the enable request.
     #[error("motor {name} (CAN id {id}) did not answer within {timeout_ms} ms")]
     NoAnswer {
@@ -68,26 +88,10 @@ pub enum DriverError {
     StoppedDuringStart,
 }
 
-/// Why the loop ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ExitReason {
-    /// The trajectory finished.
-    Finished,
-    /// A stop was requested (signal or flag).
-    Stopped,
-    /// A latched fault (the bits that latched).
-    Fault(u32),
-    /// The loop panicked; it was caught at the loop's boundary and the motors were stopped
-    /// safely (damping, then Disable).
-    Panic,
-}
-
 /// Inputs of a driver.
-pub struct DriverParts<B: CanBus> {
-    /// The bus to the motors.
-    pub bus: B,
-    /// Protocols of hip and knee motors.
-    pub protocols: [Box<dyn MotorProtocol>; 2],
+pub struct DriverParts<H: HardwareInterface> {
+    /// The motors.
+    pub hardware: H,
     /// The checked configuration.
     pub config: Config,
     /// Hip-height trajectory (time 0 = end of homing and settling).
@@ -96,35 +100,14 @@ pub struct DriverParts<B: CanBus> {
     pub duration: f64,
     /// Estimators.
     pub estimators: EstimatorSet,
-    /// Latest load-cell force (slot 0), if any.
-    pub loadcell: Option<Arc<Latest<2>>>,
-    /// Simulator ground truth `[grf, grf_x, z, contact]`, if simulated.
-    pub sim_truth: Option<Arc<Latest<4>>>,
+    /// The load cell and, in simulation, the ground truth.
+    pub sensors: Sensors,
     /// The log queue, if logging.
     pub log: Option<LogProducer>,
-    /// Run as fast as possible (simulation): logical time, wait for replies instead of the clock.
-    pub fast: bool,
+    /// The loop's time: real, or logical for simulation as fast as possible (`--fast`).
+    pub clock: Clock,
     /// Extra stop flag (tests, embedding); signals are always honoured too.
     pub stop: Arc<AtomicBool>,
-    /// Where fast runs publish their logical time (ns) for the simulated sensors' stamps.
-    pub logical_clock: Option<Arc<AtomicU64>>,
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-struct MotorSlot {
-    id: u8,
-    pos: f64,
-    vel: f64,
-    torque: f64,
-    last_reply_ns: u64,
-    has_reply: bool,
-    replies_tick: u16,
-    /// A command is outstanding (sent, or meant to be sent, and not answered yet).
-    pending: bool,
-    /// Consecutive ticks that ran with a command outstanding and no reply.
-    silent_ticks: u64,
-    /// The last error-flag read (poll reply) reported an error: read again to confirm.
-    error_suspect: bool,
 }
 
 /// Loop statistics.
@@ -224,194 +207,124 @@ impl LoopStats {
     }
 }
 
-/// The running loop.
-pub struct Driver<B: CanBus> {
-    bus: B,
-    protocols: [Box<dyn MotorProtocol>; 2],
-    robot: Robot,
-    transmission: Transmission,
-    limits: Limits,
-    control: ControlMode,
-    kp: f64,
-    kd: f64,
-    motor_gains: [(f64, f64); 2],
-    steps: [Steps; 2],
-    damping_kd: f64,
-    timeout_ticks: u64,
-    grace_ticks: u64,
-    nan_ticks_limit: u32,
-    loadcell_stale_s: f64,
-    on_stale: StaleAction,
-    trajectory: Trajectory,
-    soft_ticks: u64,
-    homing_ticks: u64,
-    settle_ticks: u64,
-    run_ticks: u64,
-    period_ns: u64,
-    period: f64,
+/// The running loop over the motors `H`.
+pub struct Driver<H: HardwareInterface> {
+    hardware: H,
+    supervisor: SupervisorConfig,
+    state: SupervisorState,
+    reference: Reference,
+    controller: Controller,
     estimators: EstimatorSet,
-    loadcell: Option<Arc<Latest<2>>>,
-    sim_truth: Option<Arc<Latest<4>>>,
+    sensors: Sensors,
     log: Option<LogProducer>,
-    fast: bool,
+    clock: Clock,
     stop: Arc<AtomicBool>,
-    logical_clock: Option<Arc<AtomicU64>>,
-
-    motors: [MotorSlot; 2],
-    q_start: [f64; 2],
-    q_first: [f64; 2],
-    last_qd: [f64; 2],
-    mode: Mode,
-    damping_since: u64,
-    nan_run: u32,
-    latched: u32,
-    exit: Option<ExitReason>,
-    off_ticks: u32,
+    ids: [u8; 2],
+    period: f64,
+    period_ns: u64,
     tick: u64,
     t0_ns: u64,
-    expect_replies: u32,
-    last_tau: [f64; 2],
     stats: LoopStats,
 }
 
-const OFF_REPEATS: u32 = 3;
-/// Largest plausible motor acceleration, rad/s^2: a reply implying more is rejected.
-const MAX_ACCEL: f64 = 5000.0;
-/// How long a fast run waits for each expected reply. A motor already past its watchdog is not
-/// waited for (see `send_all`), so a silent motor costs this wait only for the few ticks
-/// before its timeout latches.
-const FAST_REPLY_WAIT: Duration = Duration::from_millis(20);
-
-impl<B: CanBus> Driver<B> {
-    /// Build the driver (allocates; nothing runs yet).
-    pub fn new(p: DriverParts<B>) -> Self {
+impl<H: HardwareInterface> Driver<H> {
+    /// Build the driver (allocates; nothing runs yet, the mode is Unconfigured).
+    pub fn new(p: DriverParts<H>) -> Self {
         let c = &p.config;
         let tr = c.file.transmission;
         let limits = Limits::new(&c.file.limits, [&c.hip_ranges, &c.knee_ranges], &tr);
         let period = c.period;
         let ticks = |s: f64| (s / period).round().max(0.0) as u64;
         let w = &c.file.watchdog;
-        Self {
-            bus: p.bus,
-            protocols: p.protocols,
-            robot: c.robot.clone(),
-            transmission: tr,
+        let h = &c.file.homing;
+        let reference = Reference::new(
+            c.robot.clone(),
+            p.trajectory,
             limits,
-            control: c.file.motors.control,
-            kp: c.pd.kp,
-            kd: c.pd.kd,
-            motor_gains: motor_gains(c.pd.kp, c.pd.kd, &tr),
-            steps: [Steps::of(&c.hip_ranges), Steps::of(&c.knee_ranges)],
-            damping_kd: w.damping_kd,
+            [
+                ticks(h.soft_start.get()),
+                ticks(h.time.get()).max(1),
+                ticks(h.settle.get()),
+            ],
+            period,
+        );
+        let supervisor = SupervisorConfig {
+            limits,
             timeout_ticks: ticks(w.motor_timeout.get()).max(1),
             grace_ticks: ticks(w.grace.get()),
-            nan_ticks_limit: w.nan_ticks.max(1),
-            loadcell_stale_s: w.loadcell_stale.get(),
+            nan_ticks: w.nan_ticks.max(1),
+            loadcell_stale: w.loadcell_stale.get(),
             on_stale: w.on_stale_loadcell,
-            trajectory: p.trajectory,
-            soft_ticks: ticks(c.file.homing.soft_start.get()),
-            homing_ticks: ticks(c.file.homing.time.get()).max(1),
-            settle_ticks: ticks(c.file.homing.settle.get()),
+            lead_ticks: reference.lead_ticks(),
             run_ticks: ticks(p.duration),
-            period_ns: (period * 1e9).round() as u64,
-            period,
+        };
+        let controller =
+            Controller::new(c, p.hardware.motor_ranges(), p.hardware.motor_side_gains());
+        let fast = p.clock.is_logical();
+        Self {
+            hardware: p.hardware,
+            supervisor,
+            state: SupervisorState::new(Mode::Unconfigured),
+            reference,
+            controller,
             estimators: p.estimators,
-            loadcell: p.loadcell,
-            sim_truth: p.sim_truth,
+            sensors: p.sensors,
             log: p.log,
-            fast: p.fast,
+            clock: p.clock,
             stop: p.stop,
-            logical_clock: p.logical_clock,
-            motors: [
-                MotorSlot {
-                    id: c.file.motors.hip.id,
-                    ..Default::default()
-                },
-                MotorSlot {
-                    id: c.file.motors.knee.id,
-                    ..Default::default()
-                },
-            ],
-            q_start: [0.0; 2],
-            q_first: [0.0; 2],
-            last_qd: [0.0; 2],
-            mode: Mode::Homing,
-            damping_since: 0,
-            nan_run: 0,
-            latched: 0,
-            exit: None,
-            off_ticks: 0,
+            ids: [c.file.motors.hip.id, c.file.motors.knee.id],
+            period,
+            period_ns: (period * 1e9).round() as u64,
             tick: 0,
             t0_ns: 0,
-            expect_replies: 0,
-            last_tau: [0.0; 2],
             stats: LoopStats {
-                fast: p.fast,
+                fast,
                 period,
                 ..Default::default()
             },
         }
     }
 
-    /// Enable both motors and wait for their first replies (the start pose). Call once before
-    /// [`Driver::run`]; may allocate. When anything fails after the first Enable went out, or
-    /// a stop is requested meanwhile, both motors are sent Disable before the error returns.
+    fn stop_requested(&self) -> bool {
+        signals::stop_requested() || self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Configure and activate the hardware (bus check, Enable, the first replies: the start
+    /// pose) and check the pose read back against the joint limits: Unconfigured -> Inactive.
+    /// Call once before [`Driver::run`]; may allocate. When anything fails after the bus
+    /// check, or a stop is requested meanwhile, both motors are sent Disable before the error
+    /// returns (mode Off).
     pub fn start(&mut self) -> Result<(), DriverError> {
-        let (h, _) = self.trajectory.sample(0.0);
-        self.q_first = clamp_reference(kinematics::inverse(&self.robot, h)?, &self.limits);
-        let r = self.enable_and_wait();
+        self.reference.plan()?;
+        let r = self.activate();
         if r.is_err() {
-            self.disable_now();
+            self.deactivate();
         }
         r
     }
 
-    /// Send Disable to both motors a few times (best effort: errors are ignored).
-    fn disable_now(&mut self) {
-        for _ in 0..OFF_REPEATS {
-            let _ = self.send_special(Special::Disable);
-        }
-        self.mode = Mode::Off;
-    }
-
-    fn enable_and_wait(&mut self) -> Result<(), DriverError> {
-        for i in 0..2 {
-            let f = self.protocols[i].encode_special(self.motors[i].id, Special::Enable);
-            self.bus.send(&f)?;
-        }
-        let t_start = now_ns();
-        let timeout_ms = 500;
-        while !(self.motors[0].has_reply && self.motors[1].has_reply) {
-            if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
-                return Err(DriverError::StoppedDuringStart);
-            }
-            if now_ns() - t_start > timeout_ms * 1_000_000 {
-                let i = if self.motors[0].has_reply { 1 } else { 0 };
-                return Err(DriverError::NoAnswer {
-                    name: ["hip", "knee"][i],
-                    id: self.motors[i].id,
-                    timeout_ms,
-                });
-            }
-            match self.bus.recv_timeout(Duration::from_millis(5)) {
-                Ok(Some(f)) => {
-                    let _ = self.handle_frame(&f, now_ns(), false);
-                }
-                Ok(None) | Err(CanError::ErrorFrame { .. }) => {}
-                Err(e) => return Err(DriverError::Bus(e)),
-            }
-        }
-        self.check_pose()?;
+    fn activate(&mut self) -> Result<(), DriverError> {
+        self.hardware.on_configure()?;
+        let stop = self.stop.clone();
+        self.hardware
+            .on_activate(&|| signals::stop_requested() || stop.load(Ordering::Relaxed))?;
+        self.check_pose(self.hardware.state().q)?;
         self.rebase();
+        self.state = SupervisorState::new(Mode::Inactive);
         Ok(())
     }
 
-    /// The read-back check: the joint angles the motors report must lie within the joint
-    /// limits (an encoder zero that is off, or a wrong transmission, shows here).
-    fn check_pose(&self) -> Result<(), DriverError> {
-        let q = self.joint_q();
+    /// Disable the motors (best effort); the mode becomes Off.
+    fn deactivate(&mut self) {
+        self.hardware.on_deactivate();
+        self.state.mode = Mode::Off;
+    }
+
+    /// The read-back check: the joint angles `q` (rad) the motors report must lie within the
+    /// joint limits (an encoder zero that is off, or a wrong transmission, shows here).
+    fn check_pose(&self, q: [f64; 2]) -> Result<(), DriverError> {
         for (i, name) in ["hip", "knee"].into_iter().enumerate() {
-            let b = &self.limits.joints[i];
+            let b = &self.supervisor.limits.joints[i];
             if !(q[i] >= b.lower && q[i] <= b.upper) {
                 return Err(DriverError::Implausible {
                     name,
@@ -427,26 +340,16 @@ impl<B: CanBus> Driver<B> {
     /// Take the current pose as the start (soft start and homing begin here) and the current
     /// time as the loop's time zero.
     fn rebase(&mut self) {
-        let q = self.joint_q();
-        self.q_start = q;
-        self.last_qd = q;
-        self.t0_ns = now_ns();
-        if let Some(c) = &self.logical_clock {
-            c.store(self.t0_ns, Ordering::Release);
-        }
-        for m in &mut self.motors {
-            m.last_reply_ns = self.t0_ns;
-            m.replies_tick = 0;
-            m.silent_ticks = 0;
-            m.pending = false;
-        }
+        self.reference.set_start(self.hardware.state().q);
+        self.t0_ns = self.clock.start();
+        self.hardware.reset_watchdogs(self.t0_ns);
     }
 
     /// Bring-up read-back: after [`Driver::start`], command zero torque with zero gains for
-    /// `seconds` s (paced by the clock, or by the replies in fast runs), calling `on_sample`
-    /// with the time (s), joint angles (rad) and rates (rad/s) every `every` s. Refuses (and
-    /// sends Disable) when a motor falls silent or an angle leaves the joint limits. May
-    /// allocate (it is not the loop).
+    /// `seconds` s (paced by the clock, or by the replies on a logical clock), calling
+    /// `on_sample` with the time (s), joint angles (rad) and rates (rad/s) every `every` s.
+    /// Refuses (and sends Disable) when a motor falls silent or an angle leaves the joint
+    /// limits. May allocate (it is not the loop).
     pub fn read_back(
         &mut self,
         seconds: f64,
@@ -455,7 +358,7 @@ impl<B: CanBus> Driver<B> {
     ) -> Result<(), DriverError> {
         let r = self.read_back_inner(seconds, every, on_sample);
         if r.is_err() {
-            self.disable_now();
+            self.deactivate();
         }
         r
     }
@@ -470,38 +373,30 @@ impl<B: CanBus> Driver<B> {
         let every = ((every / self.period).round() as u64).max(1);
         let t0 = now_ns();
         let zero = torque_command(0.0);
+        let timeout = self.supervisor.timeout_ticks;
         for k in 0..n {
-            if !self.fast {
-                sleep_until_ns(t0 + k * self.period_ns);
-            }
-            if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
+            self.clock.pace(t0 + k * self.period_ns);
+            if self.stop_requested() {
                 return Err(DriverError::StoppedDuringStart);
             }
-            for m in &mut self.motors {
-                m.replies_tick = 0;
-            }
-            let _ = self.receive(now_ns());
-            for i in 0..2 {
-                let m = &mut self.motors[i];
-                if m.pending && m.replies_tick == 0 {
-                    m.silent_ticks += 1;
-                }
-                if m.silent_ticks > self.timeout_ticks {
+            let hw = self.hardware.read(now_ns());
+            for (i, m) in hw.motors.iter().enumerate() {
+                if m.silent_ticks > timeout {
                     return Err(DriverError::NoAnswer {
                         name: ["hip", "knee"][i],
-                        id: m.id,
-                        timeout_ms: (self.timeout_ticks as f64 * self.period * 1e3) as u64,
+                        id: self.ids[i],
+                        timeout_ms: (timeout as f64 * self.period * 1e3) as u64,
                     });
                 }
             }
-            self.check_pose()?;
+            self.check_pose(hw.q)?;
             if k % every == 0 {
-                on_sample(k as f64 * self.period, self.joint_q(), self.joint_dq());
+                on_sample(k as f64 * self.period, hw.q, hw.dq);
             }
-            let _ = self.send_all(&[zero, zero]);
+            let _ = self.hardware.write(&Commands::Motors([zero, zero]));
         }
         // The last command's replies.
-        let _ = self.receive(now_ns());
+        let _ = self.hardware.read(now_ns());
         self.rebase();
         Ok(())
     }
@@ -509,306 +404,28 @@ impl<B: CanBus> Driver<B> {
     /// MIT set-zero: the motors take their current position as zero (persistently on most
     /// firmware). Only for bring-up, after the operator confirmed; then read back again.
     pub fn set_zero(&mut self) -> Result<(), DriverError> {
-        for i in 0..2 {
-            let f = self.protocols[i].encode_special(self.motors[i].id, Special::SetZero);
-            self.bus.send(&f)?;
-        }
-        Ok(())
+        self.hardware.set_zero()
     }
 
     /// Send Disable to both motors (bring-up without a move; best effort).
     pub fn disable(&mut self) {
-        self.disable_now();
+        self.deactivate();
         self.stats.final_mode = Some(Mode::Off);
     }
 
     /// The joint limits the driver enforces.
     pub fn limits(&self) -> &Limits {
-        &self.limits
+        &self.supervisor.limits
     }
 
     /// The state of the CAN controller (bring-up's bus check).
     pub fn bus_state(&self) -> crate::can::BusState {
-        self.bus.state()
+        self.hardware.bus_state()
     }
 
-    fn joint_q(&self) -> [f64; 2] {
-        self.transmission
-            .joint_angles([self.motors[0].pos, self.motors[1].pos])
-    }
-
-    fn joint_dq(&self) -> [f64; 2] {
-        self.transmission
-            .joint_rates([self.motors[0].vel, self.motors[1].vel])
-    }
-
-    fn now(&self) -> u64 {
-        if self.fast {
-            self.t0_ns + self.tick * self.period_ns
-        } else {
-            now_ns()
-        }
-    }
-
-    /// Decode one received frame into the motor state; returns fault bits.
-    fn handle_frame(&mut self, f: &CanFrame, now: u64, check_jump: bool) -> u32 {
-        if f.len == 0 {
-            return fault::BAD_FRAME;
-        }
-        // Route by the protocol's addressing (MIT: first payload byte; RMD-X: 0x240 + id).
-        let Some(i) =
-            (0..2).find(|&i| self.protocols[i].reply_source(f) == Some(self.motors[i].id))
-        else {
-            return fault::WRONG_ID;
-        };
-        // A reply to a poll request (RMD-X: fine angle, error flags) updates only what it holds.
-        if let Some(p) = self.protocols[i].decode_poll_reply(f) {
-            return self.apply_poll_reply(i, p, now, check_jump);
-        }
-        let r = match self.protocols[i].decode_reply(f) {
-            Ok(r) => r,
-            Err(DecodeError::BadLength(_) | DecodeError::BadCommand(_)) => return fault::BAD_FRAME,
-            Err(DecodeError::UnknownId(_)) => return fault::WRONG_ID,
-            Err(DecodeError::OutOfRange) => return fault::IMPLAUSIBLE,
-            // An echo without state (e.g. of motor off): nothing to update, nothing wrong.
-            Err(DecodeError::Acknowledge(_)) => return 0,
-        };
-        let mut bits = 0;
-        if r.fault != 0 {
-            bits |= fault::MOTOR_FAULT;
-        }
-        let m = &mut self.motors[i];
-        let vmax = self.limits.joints[i].velocity * 2.0 + 1.0;
-        if check_jump && m.has_reply {
-            let dt = now.saturating_sub(m.last_reply_ns) as f64 * 1e-9 + self.period;
-            let max_jump = vmax * 2.0 * dt + 0.02;
-            let max_dv = MAX_ACCEL * dt + 1.0;
-            if (r.position - m.pos).abs() > max_jump
-                || r.velocity.abs() > 2.0 * vmax
-                || (r.velocity - m.vel).abs() > max_dv
-            {
-                return bits | fault::IMPLAUSIBLE;
-            }
-        }
-        m.pos = r.position;
-        m.vel = r.velocity;
-        m.torque = r.torque;
-        m.last_reply_ns = now;
-        m.pending = false;
-        m.silent_ticks = 0;
-        m.has_reply = true;
-        m.replies_tick += 1;
-        if m.replies_tick > 1 {
-            bits |= fault::EXTRA_REPLY;
-        }
-        bits
-    }
-
-    /// Apply a poll reply of motor `i`; returns fault bits. Poll replies do not count as the
-    /// command's reply (watchdog, `replies`).
-    fn apply_poll_reply(
-        &mut self,
-        i: usize,
-        p: Result<PollReply, DecodeError>,
-        now: u64,
-        check_jump: bool,
-    ) -> u32 {
-        let vmax = self.limits.joints[i].velocity * 2.0 + 1.0;
-        let m = &mut self.motors[i];
-        match p {
-            Ok(PollReply::Angle(a)) => {
-                let dt = now.saturating_sub(m.last_reply_ns) as f64 * 1e-9 + self.period;
-                if check_jump && m.has_reply && (a - m.pos).abs() > vmax * 2.0 * dt + 0.02 {
-                    return fault::IMPLAUSIBLE;
-                }
-                m.pos = a;
-                0
-            }
-            // An error reported twice in a row is a fault; once, it is read again next tick.
-            Ok(PollReply::Errors(e)) if e != 0 => {
-                let confirmed = m.error_suspect;
-                m.error_suspect = true;
-                if confirmed { fault::MOTOR_FAULT } else { 0 }
-            }
-            Ok(PollReply::Errors(_)) => {
-                m.error_suspect = false;
-                0
-            }
-            Err(DecodeError::OutOfRange) => fault::IMPLAUSIBLE,
-            Err(DecodeError::Acknowledge(_)) => 0,
-            Err(DecodeError::UnknownId(_)) => fault::WRONG_ID,
-            Err(_) => fault::BAD_FRAME,
-        }
-    }
-
-    fn receive(&mut self, now: u64) -> u32 {
-        let mut bits = 0;
-        let mut waited = 0;
-        for _ in 0..32 {
-            let timeout = if self.fast && waited < self.expect_replies {
-                waited += 1;
-                FAST_REPLY_WAIT
-            } else {
-                Duration::ZERO
-            };
-            match self.bus.recv_timeout(timeout) {
-                Ok(Some(f)) => bits |= self.handle_frame(&f, now, true),
-                Ok(None) => {
-                    if timeout.is_zero() {
-                        break;
-                    }
-                    // A reply did not come: stop waiting this tick.
-                    waited = self.expect_replies;
-                }
-                Err(CanError::ErrorFrame { .. }) => bits |= fault::CAN_ERROR_FRAME,
-                Err(CanError::BusOff) => {
-                    bits |= fault::BUS_OFF;
-                    break;
-                }
-                Err(_) => {
-                    bits |= fault::BAD_FRAME;
-                    break;
-                }
-            }
-        }
-        bits
-    }
-
-    /// What the host knows of each motor now, and the windows of states the motors may see.
-    fn seen(&self) -> ([Seen; 2], [Window; 2]) {
-        let seen = [0, 1].map(|i| Seen {
-            pos: self.motors[i].pos,
-            vel: self.motors[i].vel,
-        });
-        let w = [0, 1].map(|i| Window::around(&seen[i], &self.steps[i], self.period));
-        (seen, w)
-    }
-
-    /// Encode, pass through the output guard, send. A frame the guard had to limit sets (and
-    /// latches) [`fault::OUTPUT_LIMIT`].
-    fn send_all(&mut self, cmds: &[MotorCommand; 2]) -> u32 {
-        let mut bits = 0;
-        self.expect_replies = 0;
-        let mut frames =
-            [0, 1].map(|i| self.protocols[i].encode_command(self.motors[i].id, &cmds[i]));
-        let (seen, windows) = self.seen();
-        let ctx = GuardContext {
-            transmission: &self.transmission,
-            limit: [self.limits.joints[0].torque, self.limits.joints[1].torque],
-            seen,
-            windows,
-        };
-        let verdict = guard_commands(
-            [&*self.protocols[0], &*self.protocols[1]],
-            [self.motors[0].id, self.motors[1].id],
-            &mut frames,
-            &ctx,
-        );
-        if verdict != Verdict::Within {
-            bits |= fault::OUTPUT_LIMIT;
-            self.latched |= fault::OUTPUT_LIMIT;
-        }
-        for (i, f) in frames.iter().enumerate() {
-            // Outstanding from now on, sent or not: a motor we cannot reach times out too.
-            self.motors[i].pending = true;
-            match self.bus.send(f) {
-                // A motor already past its watchdog is not waited for: its fault has latched.
-                Ok(()) if self.motors[i].silent_ticks > self.timeout_ticks => {}
-                Ok(()) => self.expect_replies += 1,
-                Err(CanError::BusOff) => bits |= fault::BUS_OFF,
-                Err(_) => bits |= fault::SEND_FAILED,
-            }
-        }
-        // Poll requests after every command, so each motor answers its command first.
-        let mut polls = [CanFrame::default(); 2];
-        for i in 0..2 {
-            let m = &self.motors[i];
-            let n = self.protocols[i].poll_frames(m.id, self.tick, m.error_suspect, &mut polls);
-            for f in &polls[..n] {
-                match self.bus.send(f) {
-                    Ok(()) if self.motors[i].silent_ticks > self.timeout_ticks => {}
-                    Ok(()) => self.expect_replies += 1,
-                    Err(CanError::BusOff) => bits |= fault::BUS_OFF,
-                    Err(_) => bits |= fault::SEND_FAILED,
-                }
-            }
-        }
-        bits
-    }
-
-    fn send_special(&mut self, s: Special) -> u32 {
-        let mut bits = 0;
-        self.expect_replies = 0;
-        for i in 0..2 {
-            let f = self.protocols[i].encode_special(self.motors[i].id, s);
-            if self.bus.send(&f).is_err() {
-                bits |= fault::SEND_FAILED;
-            }
-        }
-        bits
-    }
-
-    fn enter_damping(&mut self, reason: ExitReason) {
-        if matches!(self.mode, Mode::Homing | Mode::Running) {
-            self.mode = Mode::Damping;
-            self.damping_since = self.tick;
-            if self.exit.is_none() {
-                self.exit = Some(reason);
-            }
-        }
-    }
-
-    /// Reference at this tick: `(q_d, dq_d, h_d, t_traj)`.
-    fn reference(&mut self) -> ([f64; 2], [f64; 2], f64, f64) {
-        let t_traj = (self.tick as f64 - self.lead_ticks() as f64) * self.period;
-        // Soft start: hold the pose read back at start while the gains ramp up.
-        if self.tick < self.soft_ticks {
-            return (self.q_start, [0.0; 2], f64::NAN, t_traj);
-        }
-        let k = self.tick - self.soft_ticks;
-        if k < self.homing_ticks {
-            let s = k as f64 / self.homing_ticks as f64;
-            let blend = 3.0 * s * s - 2.0 * s * s * s;
-            let rate = (6.0 * s - 6.0 * s * s) / (self.homing_ticks as f64 * self.period);
-            let mut q = [0.0; 2];
-            let mut dq = [0.0; 2];
-            for i in 0..2 {
-                let d = self.q_first[i] - self.q_start[i];
-                q[i] = self.q_start[i] + d * blend;
-                dq[i] = d * rate;
-            }
-            return (q, dq, f64::NAN, t_traj);
-        }
-        if t_traj < 0.0 {
-            return (
-                self.q_first,
-                [0.0; 2],
-                self.trajectory.sample(0.0).0,
-                t_traj,
-            );
-        }
-        let (h, dh) = self.trajectory.sample(t_traj);
-        let q = match kinematics::inverse(&self.robot, h) {
-            Ok(q) => q,
-            Err(_) => self.last_qd,
-        };
-        let dq = kinematics::inverse_velocity(&self.robot, h, dh).unwrap_or([0.0; 2]);
-        self.last_qd = q;
-        (q, dq, h, t_traj)
-    }
-
-    /// Ticks before the trajectory starts: soft start, homing, settling.
-    fn lead_ticks(&self) -> u64 {
-        self.soft_ticks + self.homing_ticks + self.settle_ticks
-    }
-
-    /// The fraction of the PD gains in use: ramping from 0 to 1 over the soft start.
-    fn gain_ramp(&self) -> f64 {
-        if self.tick < self.soft_ticks {
-            self.tick as f64 / self.soft_ticks as f64
-        } else {
-            1.0
-        }
+    /// The mode now.
+    pub fn mode(&self) -> Mode {
+        self.state.mode
     }
 
     /// Run up to `max_ticks` ticks; returns the exit reason once the loop has ended (motors
@@ -817,9 +434,9 @@ impl<B: CanBus> Driver<B> {
         let mut n = 0;
         while n < max_ticks {
             if self.tick_once() {
-                self.stats.exit = self.exit;
-                self.stats.final_mode = Some(self.mode);
-                return self.exit;
+                self.stats.exit = self.state.exit;
+                self.stats.final_mode = Some(self.state.mode);
+                return self.state.exit;
             }
             n += 1;
         }
@@ -854,23 +471,23 @@ impl<B: CanBus> Driver<B> {
     /// the grace time; torque-only motors would need fresh state for host damping, so they are
     /// switched off at once. Then Disable, and the loop is over.
     fn emergency_stop(&mut self) {
-        self.exit = Some(ExitReason::Panic);
-        self.mode = Mode::Damping;
-        if self.protocols.iter().all(|p| p.motor_side_gains()) {
-            let d = damping_command(self.damping_kd, &self.limits);
-            for _ in 0..self.grace_ticks {
+        self.state.exit = Some(ExitReason::Panic);
+        self.state.mode = Mode::Damping;
+        if self.hardware.motor_side_gains().iter().all(|m| *m) {
+            let d = self.controller.damping();
+            for _ in 0..self.supervisor.grace_ticks {
                 let sent = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    self.send_all(&[d, d]);
+                    self.hardware.write(&Commands::Motors([d, d]));
                 }));
                 if sent.is_err() {
                     break;
                 }
                 std::thread::sleep(Duration::from_nanos(self.period_ns));
                 // Replies are not decoded (the decoder may be what panicked): drop them.
-                while let Ok(Some(_)) = self.bus.recv_timeout(Duration::ZERO) {}
+                self.hardware.discard_input();
             }
         }
-        self.disable_now();
+        self.deactivate();
         self.stats.exit = Some(ExitReason::Panic);
         self.stats.final_mode = Some(Mode::Off);
         if let Some(log) = &self.log {
@@ -894,212 +511,88 @@ impl<B: CanBus> Driver<B> {
     }
 
     /// One tick; true when the loop has ended.
-    #[allow(clippy::needless_range_loop)] // hip/knee arrays indexed in parallel
     fn tick_once(&mut self) -> bool {
         let deadline = self.t0_ns + self.tick * self.period_ns;
-        let mut period_error: i64 = 0;
-        if !self.fast {
-            sleep_until_ns(deadline);
-            let wake = now_ns();
-            period_error = wake as i64 - deadline as i64;
-            self.stats.period_error.record(period_error.max(0) as u64);
+        let time = self.clock.begin_tick(deadline);
+        if let Some(e) = time.period_error {
+            self.stats.period_error.record(e.max(0) as u64);
         }
-        let now = self.now();
-        if let Some(c) = &self.logical_clock {
-            c.store(now, Ordering::Release);
-        }
-        let c0 = now_ns();
-        for m in &mut self.motors {
-            m.replies_tick = 0;
-        }
-        let mut faults = self.receive(now);
-        let compute_start = if self.fast { now_ns() } else { c0 };
+        let woke = now_ns();
 
-        // State, watchdog, limits.
-        let q = self.joint_q();
-        let dq = self.joint_dq();
-        // Watchdog: a motor that has left commands unanswered for more than the timeout,
-        // counted in ticks the loop actually ran (so a late host tick, during which the motor
-        // had nothing to answer, does not look like a silent motor).
-        for (i, bit) in [fault::HIP_TIMEOUT, fault::KNEE_TIMEOUT]
-            .into_iter()
-            .enumerate()
-        {
-            let m = &mut self.motors[i];
-            if m.pending && m.replies_tick == 0 {
-                m.silent_ticks += 1;
-            }
-            if m.silent_ticks > self.timeout_ticks {
-                faults |= bit;
-            }
-        }
-        let mut state_faults = check_state(q, dq, &self.limits);
-        if matches!(self.mode, Mode::Damping | Mode::Off) {
-            // The safe stop holds no position: under damping alone the leg folds onto its
-            // stops, so reaching a joint limit then is expected, not a fault (it latches
-            // during homing and running).
-            state_faults &= !fault::POSITION_LIMIT;
-        }
-        faults |= state_faults;
-        if faults & fault::NAN_INPUT != 0 {
-            self.nan_run += 1;
-        } else {
-            self.nan_run = 0;
-        }
-        let (grf, lc_age) = match &self.loadcell {
-            Some(l) => match l.read() {
-                Some((v, stamp)) => (v[0], now.saturating_sub(stamp) as f64 * 1e-9),
-                None => (f64::NAN, f64::INFINITY),
-            },
-            None => (f64::NAN, f64::NAN),
-        };
-        if self.loadcell.is_some() && (lc_age > self.loadcell_stale_s || grf.is_nan()) {
-            match self.on_stale {
-                StaleAction::Ignore => {}
-                StaleAction::Flag => faults |= fault::LOADCELL_STALE,
-                StaleAction::Damp => {
-                    faults |= fault::LOADCELL_STALE;
-                    self.latched |= fault::LOADCELL_STALE;
-                }
-            }
-        }
-        if signals::stop_requested() || self.stop.load(Ordering::Relaxed) {
-            faults |= fault::STOP_REQUESTED;
-            self.enter_damping(ExitReason::Stopped);
-        }
-        let latch = faults & fault::LATCHING;
-        if latch != 0 || self.nan_run >= self.nan_ticks_limit || self.latched != 0 {
-            self.latched |= latch;
-            if self.nan_run >= self.nan_ticks_limit {
-                self.latched |= fault::NAN_INPUT;
-            }
-            let bits = self.latched;
-            self.enter_damping(ExitReason::Fault(bits));
-        }
+        let hw = self.hardware.read(time.now);
+        let compute_start = self.clock.compute_start(woke);
+        let loadcell = self.sensors.loadcell(time.now);
+        let decision = supervisor::step(&self.supervisor, self.state, &self.inputs(&hw, loadcell));
+        let r = self.reference.sample(self.tick);
+        let gain = self.reference.gain_ramp(self.tick);
+        let out = self
+            .controller
+            .compute(decision.state.mode, &hw, &r, gain, decision.state_ok);
+        let written = self.hardware.write(&out.commands);
+        self.state = supervisor::after_write(decision.state, self.tick, written);
+        let faults = decision.faults | out.faults | written;
+        self.estimate_and_log(
+            &hw,
+            &r,
+            &out,
+            loadcell,
+            faults,
+            time.period_error,
+            compute_start,
+        );
 
-        // Mode transitions by time.
-        let (q_d, dq_d, h_d, t_traj) = self.reference();
-        if self.mode == Mode::Homing && self.tick >= self.lead_ticks() {
-            self.mode = Mode::Running;
-        }
-        if self.mode == Mode::Running && self.tick >= self.lead_ticks() + self.run_ticks {
-            self.enter_damping(ExitReason::Finished);
-        }
-        if self.mode == Mode::Damping && self.tick >= self.damping_since + self.grace_ticks {
-            self.mode = Mode::Off;
-        }
+        // Next deadline; a late loop skips the ticks it missed (counted) instead of bursting.
+        self.tick += 1;
+        let behind = self
+            .clock
+            .ticks_behind(self.t0_ns + self.tick * self.period_ns, self.period_ns);
+        self.stats.deadline_misses += behind;
+        self.tick += behind;
+        decision.done
+    }
 
-        // Command.
-        let q_d = clamp_reference(q_d, &self.limits);
-        let tau_joint: [f64; 2];
-        let mut done = false;
-        match self.mode {
-            Mode::Homing | Mode::Running => {
-                let state_ok = faults & fault::NAN_INPUT == 0;
-                let cmds = match self.control {
-                    ControlMode::HostPd => {
-                        let g = self.gain_ramp();
-                        let tau = if state_ok {
-                            host_pd(q, dq, q_d, dq_d, g * self.kp, g * self.kd)
-                        } else {
-                            [0.0; 2]
-                        };
-                        let (tj, tm, clipped) =
-                            limit_torques(tau, &self.limits, &self.transmission);
-                        if clipped && state_ok {
-                            faults |= fault::TORQUE_CLIPPED;
-                        }
-                        tau_joint = tj;
-                        [torque_command(tm[0]), torque_command(tm[1])]
-                    }
-                    ControlMode::MotorPd if state_ok => {
-                        let (seen, windows) = self.seen();
-                        let g = self.gain_ramp();
-                        let gains = self.motor_gains.map(|(kp, kd)| (g * kp, g * kd));
-                        let (cmds, tj, clipped) = motor_pd_commands(
-                            seen,
-                            q_d,
-                            dq_d,
-                            gains,
-                            windows,
-                            [self.protocols[0].ranges(), self.protocols[1].ranges()],
-                            &self.limits,
-                            &self.transmission,
-                        );
-                        if clipped {
-                            faults |= fault::TORQUE_CLIPPED;
-                        }
-                        tau_joint = tj;
-                        cmds
-                    }
-                    ControlMode::MotorPd => {
-                        tau_joint = [0.0; 2];
-                        let d = damping_command(self.damping_kd, &self.limits);
-                        [d, d]
-                    }
-                };
-                faults |= self.send_all(&cmds);
-            }
-            Mode::Damping => {
-                let d = damping_command(self.damping_kd, &self.limits);
-                let mut tm = [-d.kd * self.motors[0].vel, -d.kd * self.motors[1].vel];
-                let mut cmds = [d, d];
-                let host_side = [0, 1].map(|i| !self.protocols[i].motor_side_gains());
-                if host_side[0] || host_side[1] {
-                    // A torque-only protocol (RMD-X): the same damping law on the host, from
-                    // the last reply, within the joint limits; a motor silent past the
-                    // watchdog gets no torque.
-                    for i in 0..2 {
-                        if self.motors[i].silent_ticks > self.timeout_ticks || !tm[i].is_finite() {
-                            tm[i] = 0.0;
-                        }
-                    }
-                    let want = self.transmission.joint_torques(tm);
-                    let (_, limited, _) = limit_torques(want, &self.limits, &self.transmission);
-                    for i in 0..2 {
-                        if host_side[i] {
-                            tm[i] = limited[i];
-                            cmds[i] = torque_command(tm[i]);
-                        }
-                    }
-                }
-                tau_joint = self.transmission.joint_torques(tm);
-                faults |= self.send_all(&cmds);
-            }
-            Mode::Off => {
-                faults |= self.send_special(Special::Disable);
-                tau_joint = [0.0; 2];
-                self.off_ticks += 1;
-                done = self.off_ticks >= OFF_REPEATS;
-            }
+    /// The supervisor's inputs of this tick.
+    fn inputs(&self, hw: &HardwareState, loadcell: Option<LoadCellInput>) -> Inputs {
+        Inputs {
+            tick: self.tick,
+            q: hw.q,
+            dq: hw.dq,
+            read_faults: hw.faults,
+            silent_ticks: hw.motors.map(|m| m.silent_ticks),
+            loadcell,
+            stop: self.stop_requested(),
         }
-        self.last_tau = tau_joint;
-        if faults & fault::OUTPUT_LIMIT != 0 {
-            let bits = self.latched;
-            self.enter_damping(ExitReason::Fault(bits));
-        }
+    }
 
-        // Estimators (after sending: they do not delay the command).
+    /// The estimators (after the write: they do not delay the command), the statistics and
+    /// the log record of this tick, whose fault bits so far are `faults`.
+    #[allow(clippy::too_many_arguments)] // one tick's stage results
+    fn estimate_and_log(
+        &mut self,
+        hw: &HardwareState,
+        r: &RefSample,
+        out: &ControlOutput,
+        loadcell: Option<LoadCellInput>,
+        mut faults: u32,
+        period_error: Option<i64>,
+        compute_start: u64,
+    ) {
         let js = JointState {
-            q,
-            dq,
-            tau: tau_joint,
+            q: hw.q,
+            dq: hw.dq,
+            tau: out.tau,
         };
         let est = self.estimators.update(&js);
         if self.estimators.learned.is_some() && !est.learned.valid {
             faults |= fault::ESTIMATE_INVALID;
         }
-        let truth = self
-            .sim_truth
-            .as_ref()
-            .and_then(|t| t.read())
-            .map(|(v, _)| v)
-            .unwrap_or([f64::NAN; 4]);
-
+        let (grf, loadcell_age) = loadcell.map_or((f64::NAN, f64::NAN), |l| (l.grf, l.age));
+        let truth = self.sensors.truth();
         let compute_end = now_ns();
         let compute_ns = compute_end.saturating_sub(compute_start);
         self.stats.compute.record(compute_ns);
-        if !self.fast && compute_end > deadline + self.period_ns {
+        let deadline = self.t0_ns + self.tick * self.period_ns;
+        if self.clock.missed(compute_end, deadline, self.period_ns) {
             faults |= fault::DEADLINE_MISS;
             self.stats.deadline_misses += 1;
         }
@@ -1112,46 +605,33 @@ impl<B: CanBus> Driver<B> {
             log.push(TickRecord {
                 tick: self.tick,
                 t: self.tick as f64 * self.period,
-                t_traj,
-                mode: self.mode,
+                t_traj: r.t_traj,
+                mode: self.state.mode,
                 faults,
-                q,
-                dq,
-                tau: tau_joint,
-                q_d,
-                dq_d,
-                h_d,
-                motor_torque: [self.motors[0].torque, self.motors[1].torque],
+                q: hw.q,
+                dq: hw.dq,
+                tau: out.tau,
+                q_d: r.q_d,
+                dq_d: r.dq_d,
+                h_d: r.h_d,
+                motor_torque: hw.motors.map(|m| m.torque),
                 stage1: est.learned.stage1,
                 bridged: est.learned.bridged,
                 est_valid: est.learned.valid,
                 observers: est.observers,
                 grf,
-                loadcell_age: lc_age,
-                sim_grf: truth[0],
-                sim_grf_x: truth[1],
-                sim_z: truth[2],
-                sim_contact: truth[3],
-                period_error_ns: period_error,
+                loadcell_age,
+                sim_grf: truth.grf,
+                sim_grf_x: truth.grf_x,
+                sim_z: truth.z,
+                sim_contact: truth.contact,
+                period_error_ns: period_error.unwrap_or(0),
                 compute_ns,
-                replies: [self.motors[0].replies_tick, self.motors[1].replies_tick],
+                replies: hw.motors.map(|m| m.replies),
                 dropped: 0,
             });
             self.stats.dropped = log.dropped;
         }
         self.stats.ticks += 1;
-
-        // Next deadline; a late loop skips the ticks it missed (counted) instead of bursting.
-        self.tick += 1;
-        if !self.fast {
-            let now = now_ns();
-            let next = self.t0_ns + self.tick * self.period_ns;
-            if now > next + self.period_ns {
-                let behind = (now - next) / self.period_ns;
-                self.stats.deadline_misses += behind;
-                self.tick += behind;
-            }
-        }
-        done
     }
 }

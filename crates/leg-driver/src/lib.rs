@@ -7,7 +7,11 @@
 //!
 //! Modules: [`can`] (bus trait, SocketCAN, mock with fault injection), [`protocol`] (motor
 //! protocols), [`transmission`], [`loadcell`], [`config`], [`control`] (PD and limits),
-//! [`driver`] (the loop), [`safety`] (the output guard), [`sim`] (simulated motors),
+//! [`driver`] (the loop, one line per stage), [`hardware`] (the hardware interface: lifecycle,
+//! read, write; the CAN backend), [`supervisor`] (watchdogs, limits and the mode machine as a
+//! pure step), [`reference`] (soft start, homing, trajectory), [`controller`] (the command of
+//! each mode), [`sensors`] (load cell, simulator truth), [`clock`] (real or logical time),
+//! [`safety`] (the output guard), [`sim`] (simulated motors),
 //! [`mcaplog`] (logging and reading), [`export`] (measured-log CSV), [`emulate`] (simulated
 //! motors on a real CAN interface), [`estimators`], [`rt`] (timing, real-time setup).
 
@@ -15,23 +19,29 @@
 
 pub mod app;
 pub mod can;
+pub mod clock;
 pub mod config;
 pub mod control;
+pub mod controller;
 pub mod driver;
 pub mod emulate;
 pub mod estimators;
 pub mod export;
+pub mod hardware;
 pub mod latency;
 pub mod latest;
 pub mod loadcell;
 pub mod mcaplog;
 pub mod protocol;
 pub mod record;
+pub mod reference;
 pub mod rt;
 pub mod safety;
+pub mod sensors;
 pub mod signals;
 pub mod sim;
 pub mod stats;
 pub mod stopinput;
+pub mod supervisor;
 pub mod transmission;
 pub mod units;

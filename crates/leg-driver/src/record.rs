@@ -16,6 +16,10 @@ pub enum Mode {
     Damping = 2,
     /// Motors switched off.
     Off = 3,
+    /// Built; nothing talks to the hardware yet (see [`crate::supervisor`]).
+    Unconfigured = 4,
+    /// The motors answered and the pose read back is within the limits; no torque yet.
+    Inactive = 5,
 }
 
 impl Mode {
@@ -26,6 +30,8 @@ impl Mode {
             Mode::Running => "running",
             Mode::Damping => "damping",
             Mode::Off => "off",
+            Mode::Unconfigured => "unconfigured",
+            Mode::Inactive => "inactive",
         }
     }
 }

@@ -9,10 +9,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use common::{drain, sim_config};
 use leg_driver::app::{AnyBus, TrajectoryKind, build_trajectory};
 use leg_driver::can::mock::mock_pair;
+use leg_driver::clock::Clock;
 use leg_driver::driver::{Driver, DriverParts, ExitReason};
 use leg_driver::estimators::EstimatorSet;
+use leg_driver::hardware::can::CanHardware;
 use leg_driver::mcaplog::LogProducer;
 use leg_driver::record::{Mode, fault};
+use leg_driver::sensors::Sensors;
 
 #[test]
 fn a_driver_runs_against_the_emulated_motors_over_a_bus() {
@@ -31,18 +34,21 @@ fn a_driver_runs_against_the_emulated_motors_over_a_bus() {
     };
     let kind = cfg.file.motors.protocol;
     let (log, mut rx) = LogProducer::channel(1 << 16);
+    let clock = Clock::Real;
     let parts = DriverParts {
-        bus: AnyBus::Mock(host),
-        protocols: [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
+        hardware: CanHardware::new(
+            AnyBus::Mock(host),
+            [kind.build(cfg.hip_ranges), kind.build(cfg.knee_ranges)],
+            &cfg,
+            &clock,
+        ),
         trajectory: build_trajectory(&cfg, TrajectoryKind::Sine, 1.0),
         duration: 1.0,
         estimators: EstimatorSet::empty(),
-        loadcell: None,
-        sim_truth: None,
+        sensors: Sensors::none(),
         log: Some(log),
-        fast: false,
+        clock,
         stop: Arc::new(AtomicBool::new(false)),
-        logical_clock: None,
         config: cfg,
     };
     let mut d = Driver::new(parts);

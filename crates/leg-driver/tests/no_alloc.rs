@@ -20,8 +20,8 @@ fn observers(robot: &leg_model::Robot) -> leg_driver::estimators::EstimatorSet {
 }
 
 /// Run the started driver to its end on this thread, counting the allocations it makes.
-fn run_counting<B: leg_driver::can::CanBus>(
-    d: &mut leg_driver::driver::Driver<B>,
+fn run_counting<H: leg_driver::hardware::HardwareInterface>(
+    d: &mut leg_driver::driver::Driver<H>,
 ) -> (u64, leg_driver::driver::ExitReason) {
     let (n, exit) = allocations_in(|| d.run());
     (n as u64, exit)

@@ -6,20 +6,23 @@
 mod common;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use common::{drain, free_driver, sim_config};
 use leg_driver::can::CanFrame;
 use leg_driver::can::mock::mock_pair;
+use leg_driver::clock::Clock;
 use leg_driver::config::Config;
 use leg_driver::driver::{Driver, DriverParts, ExitReason};
 use leg_driver::estimators::EstimatorSet;
+use leg_driver::hardware::can::CanHardware;
 use leg_driver::mcaplog::LogProducer;
 use leg_driver::protocol::mit::MitProtocol;
 use leg_driver::protocol::{
     DecodeError, MotorCommand, MotorProtocol, MotorRanges, MotorReply, Special,
 };
 use leg_driver::record::{Mode, TickRecord, fault};
+use leg_driver::sensors::Sensors;
 use leg_driver::sim::{FreeJoints, SimMotorsSetup, SimShared, spawn_sim_motors};
 use leg_driver::units::{Metres, Radians};
 
@@ -266,14 +269,14 @@ fn driver_with_hip(
     cfg: Config,
     hip: Box<dyn MotorProtocol>,
 ) -> (
-    Driver<leg_driver::app::AnyBus>,
+    Driver<CanHardware<leg_driver::app::AnyBus>>,
     Arc<SimShared>,
     rtrb::Consumer<TickRecord>,
 ) {
     let (host, motors, _control) = mock_pair(256, 3);
     host.bind_current_thread();
     let shared = Arc::new(SimShared::default());
-    let clock = Arc::new(AtomicU64::new(leg_driver::rt::now_ns()));
+    let clock = Clock::logical();
     let q = leg_model::kinematics::inverse(&cfg.robot, cfg.file.trajectory.h0.get()).unwrap();
     let mit = |r| Box::new(MitProtocol::new(r)) as Box<dyn MotorProtocol>;
     // The thread ends when the test sets `shared.stop`, or with the process.
@@ -285,7 +288,7 @@ fn driver_with_hip(
             transmission: cfg.file.transmission,
             plant: Box::new(FreeJoints::new(q, cfg.period)),
             period: cfg.period,
-            logical_clock: Some(clock.clone()),
+            logical_clock: clock.shared(),
             realtime_priority: None,
             motor_torque: [0.0; 2],
         },
@@ -295,17 +298,19 @@ fn driver_with_hip(
     let (log, rx) = LogProducer::channel(1 << 14);
     let opts = common::opts(3.0);
     let mut d = Driver::new(DriverParts {
-        bus: leg_driver::app::AnyBus::Mock(host),
-        protocols: [hip, mit(cfg.knee_ranges)],
+        hardware: CanHardware::new(
+            leg_driver::app::AnyBus::Mock(host),
+            [hip, mit(cfg.knee_ranges)],
+            &cfg,
+            &clock,
+        ),
         trajectory: leg_driver::app::build_trajectory(&cfg, opts.trajectory, 3.0),
         duration: 3.0,
         estimators: EstimatorSet::empty(),
-        loadcell: None,
-        sim_truth: None,
+        sensors: Sensors::none(),
         log: Some(log),
-        fast: true,
+        clock,
         stop: Arc::new(AtomicBool::new(false)),
-        logical_clock: Some(clock),
         config: cfg,
     });
     d.start().unwrap();

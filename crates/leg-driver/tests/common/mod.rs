@@ -6,6 +6,7 @@ use leg_driver::can::mock::{Faults, MockControl};
 use leg_driver::config::Config;
 use leg_driver::driver::Driver;
 use leg_driver::estimators::EstimatorSet;
+use leg_driver::hardware::can::CanHardware;
 use leg_driver::mcaplog::LogProducer;
 use leg_driver::record::TickRecord;
 use leg_driver::sim::FreeJoints;
@@ -60,7 +61,11 @@ pub fn rmdx_sim_config() -> Config {
 pub fn free_driver(
     cfg: Config,
     duration: f64,
-) -> (Driver<AnyBus>, SimHandle, rtrb::Consumer<TickRecord>) {
+) -> (
+    Driver<CanHardware<AnyBus>>,
+    SimHandle,
+    rtrb::Consumer<TickRecord>,
+) {
     free_driver_with(cfg, duration, true)
 }
 
@@ -69,7 +74,11 @@ pub fn free_driver_with(
     cfg: Config,
     duration: f64,
     fast: bool,
-) -> (Driver<AnyBus>, SimHandle, rtrb::Consumer<TickRecord>) {
+) -> (
+    Driver<CanHardware<AnyBus>>,
+    SimHandle,
+    rtrb::Consumer<TickRecord>,
+) {
     let h0 = cfg.file.trajectory.h0.get();
     let q = leg_model::kinematics::inverse(&cfg.robot, h0).unwrap();
     let plant = FreeJoints::new(q, cfg.period);
