@@ -42,6 +42,9 @@ struct MotorSlot {
     silent_ticks: u64,
     /// The last error-flag read (poll reply) reported an error: read again to confirm.
     error_suspect: bool,
+    /// A fine angle (poll reply) is being carried forward, unrounded, rad (protocols whose
+    /// command reply has a coarser angle, see [`MotorProtocol::angle_steps`]).
+    fine: Option<f64>,
 }
 
 /// Motors on a CAN bus.
@@ -161,6 +164,18 @@ impl<B: CanBus> CanHardware<B> {
             }
         }
         m.pos = r.position;
+        if let (Some((coarse, grid)), Some(fine)) = (self.protocols[i].angle_steps(), m.fine) {
+            // Carry the last fine angle forward with the mean of the two replies' speeds over
+            // the time between them; trusted while it agrees with the reply's coarse angle.
+            let dt = (now.saturating_sub(m.last_reply_ns) as f64 * 1e-9).clamp(0.0, 0.1);
+            let carried = fine + 0.5 * (m.vel + r.velocity) * dt;
+            if (carried - r.position).abs() <= coarse {
+                m.fine = Some(carried);
+                m.pos = (carried / grid).round() * grid;
+            } else {
+                m.fine = None;
+            }
+        }
         m.vel = r.velocity;
         m.torque = r.torque;
         m.last_reply_ns = now;
@@ -192,6 +207,7 @@ impl<B: CanBus> CanHardware<B> {
                     return fault::IMPLAUSIBLE;
                 }
                 m.pos = a;
+                m.fine = Some(a);
                 0
             }
             // An error reported twice in a row is a fault; once, it is read again next tick.
@@ -302,12 +318,45 @@ impl<B: CanBus> CanHardware<B> {
         let mut polls = [CanFrame::default(); 2];
         for i in 0..2 {
             let m = &self.motors[i];
-            let n = self.protocols[i].poll_frames(m.id, self.writes, m.error_suspect, &mut polls);
+            let n =
+                self.protocols[i].poll_frames(m.id, i, self.writes, m.error_suspect, &mut polls);
             for f in &polls[..n] {
                 bits |= self.send_counted(i, f);
             }
         }
         bits
+    }
+
+    /// Take in replies (not checked for jumps) until `ready` holds for both motors, polling
+    /// `stop`; [`DriverError::NoAnswer`] naming a motor not ready [`ACTIVATE_TIMEOUT_MS`] after
+    /// `t_start` (ns).
+    fn await_motors(
+        &mut self,
+        stop: &dyn Fn() -> bool,
+        t_start: u64,
+        ready: fn(&MotorSlot) -> bool,
+    ) -> Result<(), DriverError> {
+        while !(ready(&self.motors[0]) && ready(&self.motors[1])) {
+            if stop() {
+                return Err(DriverError::StoppedDuringStart);
+            }
+            if crate::rt::now_ns() - t_start > ACTIVATE_TIMEOUT_MS * 1_000_000 {
+                let i = if ready(&self.motors[0]) { 1 } else { 0 };
+                return Err(DriverError::NoAnswer {
+                    name: ["hip", "knee"][i],
+                    id: self.motors[i].id,
+                    timeout_ms: ACTIVATE_TIMEOUT_MS,
+                });
+            }
+            match self.bus.recv_timeout(Duration::from_millis(5)) {
+                Ok(Some(f)) => {
+                    let _ = self.handle_frame(&f, crate::rt::now_ns(), false);
+                }
+                Ok(None) | Err(CanError::ErrorFrame { .. }) => {}
+                Err(e) => return Err(DriverError::Bus(e)),
+            }
+        }
+        Ok(())
     }
 
     fn send_special(&mut self, s: Special) -> u32 {
@@ -337,27 +386,17 @@ impl<B: CanBus> HardwareInterface for CanHardware<B> {
             self.bus.send(&f)?;
         }
         let t_start = crate::rt::now_ns();
-        while !(self.motors[0].has_reply && self.motors[1].has_reply) {
-            if stop() {
-                return Err(DriverError::StoppedDuringStart);
-            }
-            if crate::rt::now_ns() - t_start > ACTIVATE_TIMEOUT_MS * 1_000_000 {
-                let i = if self.motors[0].has_reply { 1 } else { 0 };
-                return Err(DriverError::NoAnswer {
-                    name: ["hip", "knee"][i],
-                    id: self.motors[i].id,
-                    timeout_ms: ACTIVATE_TIMEOUT_MS,
-                });
-            }
-            match self.bus.recv_timeout(Duration::from_millis(5)) {
-                Ok(Some(f)) => {
-                    let _ = self.handle_frame(&f, crate::rt::now_ns(), false);
-                }
-                Ok(None) | Err(CanError::ErrorFrame { .. }) => {}
-                Err(e) => return Err(DriverError::Bus(e)),
+        self.await_motors(stop, t_start, |m| m.has_reply)?;
+        // Protocols whose reply angle is coarse: read the fine angle once, so the start pose
+        // (the soft start holds it) is fine too.
+        for i in 0..2 {
+            if let Some(f) = self.protocols[i].angle_request(self.motors[i].id) {
+                self.bus.send(&f)?;
+            } else {
+                self.motors[i].fine = Some(self.motors[i].pos);
             }
         }
-        Ok(())
+        self.await_motors(stop, t_start, |m| m.fine.is_some())
     }
 
     fn read(&mut self, now: u64) -> HardwareState {
@@ -425,5 +464,179 @@ impl<B: CanBus> HardwareInterface for CanHardware<B> {
 
     fn bus_state(&self) -> BusState {
         self.bus.state()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::sync::{Arc, Mutex};
+
+    use super::*;
+    use crate::can::mock::mock_pair;
+    use crate::control::torque_command;
+    use crate::protocol::MotorReply;
+    use crate::protocol::rmdx::RmdxProtocol;
+
+    const DEG: f64 = std::f64::consts::PI / 180.0;
+
+    fn rmdx_config() -> Config {
+        let t = crate::config::SIM_CONFIG
+            .replace("protocol = \"mit\"", "protocol = \"rmdx_v3\"")
+            .replace("model = \"seed\"", "model = \"rmd_x10_v3_7\"");
+        Config::from_str(&t, "test", None).unwrap()
+    }
+
+    /// RMD-X motors answering by hand on their own thread: each request is answered with the
+    /// state in `state` (motor angles, rad; speeds, rad/s); `frames` counts the requests.
+    struct Motors {
+        state: Arc<Mutex<([f64; 2], [f64; 2])>>,
+        frames: Arc<AtomicU64>,
+        stop: Arc<AtomicBool>,
+        thread: Option<std::thread::JoinHandle<()>>,
+    }
+
+    impl Drop for Motors {
+        fn drop(&mut self) {
+            self.stop.store(true, Ordering::Relaxed);
+            if let Some(t) = self.thread.take() {
+                let _ = t.join();
+            }
+        }
+    }
+
+    fn hardware(x0: [f64; 2], v0: [f64; 2]) -> (CanHardware<crate::can::mock::MockBus>, Motors) {
+        let cfg = rmdx_config();
+        let (host, mut far, _c) = mock_pair(64, 5);
+        host.bind_current_thread();
+        let state = Arc::new(Mutex::new((x0, v0)));
+        let frames = Arc::new(AtomicU64::new(0));
+        let stop = Arc::new(AtomicBool::new(false));
+        let p = RmdxProtocol::new(cfg.hip_ranges);
+        let thread = {
+            let (state, frames, stop) = (state.clone(), frames.clone(), stop.clone());
+            std::thread::spawn(move || {
+                far.bind_current_thread();
+                while !stop.load(Ordering::Relaxed) {
+                    let Ok(Some(f)) = far.recv_timeout(Duration::from_millis(2)) else {
+                        continue;
+                    };
+                    frames.fetch_add(1, Ordering::Relaxed);
+                    let id = p.command_target(&f).unwrap();
+                    let (x, v) = *state.lock().unwrap();
+                    let i = usize::from(id - 1);
+                    let r = MotorReply {
+                        motor_id: id,
+                        position: x[i],
+                        velocity: v[i],
+                        torque: 0.0,
+                        temperature: 30.0,
+                        fault: 0,
+                    };
+                    let reply = if let Some((_, s)) = p.decode_special(&f) {
+                        p.encode_special_reply(s, &r)
+                    } else if let Some((_, poll)) = p.decode_poll(&f) {
+                        p.encode_poll_reply(poll, &r).unwrap()
+                    } else {
+                        p.encode_reply(&r)
+                    };
+                    far.send(&reply).unwrap();
+                }
+            })
+        };
+        let protocols: [Box<dyn MotorProtocol>; 2] = [
+            Box::new(RmdxProtocol::new(cfg.hip_ranges)),
+            Box::new(RmdxProtocol::new(cfg.knee_ranges)),
+        ];
+        let hw = CanHardware::new(host, protocols, &cfg, &Clock::logical());
+        let motors = Motors {
+            state,
+            frames,
+            stop,
+            thread: Some(thread),
+        };
+        (hw, motors)
+    }
+
+    #[test]
+    fn rmdx_angles_stay_fine_between_the_interleaved_reads_on_four_frames_a_tick() {
+        let x0 = [0.3, -0.5];
+        // Moving at constant speed since before the start.
+        let v = [0.7, -1.3];
+        let (mut hw, motors) = hardware(x0, v);
+        hw.on_configure().unwrap();
+        hw.on_activate(&|| false).unwrap();
+        // The start pose is the fine read, not the reply's whole degrees.
+        for (m, x) in hw.state().motors.iter().zip(x0) {
+            assert!(
+                (m.position - x).abs() <= 0.005 * DEG + 1e-12,
+                "{}",
+                m.position
+            );
+        }
+        hw.reset_watchdogs(0);
+        let zero = torque_command(0.0);
+        let (mut worst, mut whole) = (0.0_f64, 0);
+        let before = motors.frames.load(Ordering::Relaxed);
+        let mut per_tick = Vec::new();
+        for k in 1..=400u64 {
+            let t = k as f64 * 1e-3;
+            let x = [x0[0] + v[0] * t, x0[1] + v[1] * t];
+            *motors.state.lock().unwrap() = (x, v);
+            let sent = motors.frames.load(Ordering::Relaxed);
+            assert_eq!(hw.write(&Commands::Motors([zero, zero])), 0);
+            let s = hw.read(k * 1_000_000);
+            per_tick.push(motors.frames.load(Ordering::Relaxed) - sent);
+            assert_eq!(s.faults, 0, "tick {k}");
+            for (m, x) in s.motors.iter().zip(x) {
+                worst = worst.max((m.position - x).abs());
+                let lsb = m.position / (0.01 * DEG);
+                assert!((lsb - lsb.round()).abs() < 1e-6, "on the 0.01 deg grid");
+                if (m.position / DEG - (m.position / DEG).round()).abs() < 1e-9 {
+                    whole += 1;
+                }
+            }
+        }
+        // Read to 0.005 deg, carried with speeds rounded to 1 deg/s for up to 20 ticks (an error
+        // read takes every tenth turn), reported on the 0.01 deg grid.
+        assert!(
+            worst <= 0.02 * DEG,
+            "carried angle off by {} deg",
+            worst / DEG
+        );
+        assert!(whole < 20, "{whole} whole-degree angles");
+        // Two commands a tick (their replies are the other two frames), and one motor's
+        // angle or error read on one tick in five.
+        assert!(per_tick.iter().all(|n| (2..=3).contains(n)), "{per_tick:?}");
+        let total = motors.frames.load(Ordering::Relaxed) - before;
+        assert_eq!(total, 400 * 2 + 80, "requests in 400 ticks");
+    }
+
+    #[test]
+    fn a_carried_angle_that_leaves_the_reply_s_degree_falls_back_to_it() {
+        let x0 = [0.3, -0.5];
+        let (mut hw, motors) = hardware(x0, [0.0; 2]);
+        hw.on_activate(&|| false).unwrap();
+        hw.reset_watchdogs(0);
+        let zero = torque_command(0.0);
+        // The hip is moved by 3 deg while its speed reads zero: the carried angle cannot follow.
+        let x = [x0[0] + 3.0 * DEG, x0[1]];
+        *motors.state.lock().unwrap() = (x, [0.0; 2]);
+        let mut fell_back = None;
+        let mut fine_again = None;
+        for k in 1..=30u64 {
+            hw.write(&Commands::Motors([zero, zero]));
+            let p = hw.read(k * 1_000_000).motors[0].position;
+            if fell_back.is_none() && (p / DEG - (p / DEG).round()).abs() < 1e-9 {
+                fell_back = Some(k);
+            }
+            if fell_back.is_some() && (p - x[0]).abs() <= 0.005 * DEG + 1e-12 {
+                fine_again = Some(k);
+                break;
+            }
+        }
+        assert_eq!(fell_back, Some(1), "the reply's whole degrees at once");
+        // The next 0x92 read of the hip (tick 10 is its error read; 20 its angle read).
+        assert!(fine_again.is_some_and(|k| k <= 21), "{fine_again:?}");
     }
 }

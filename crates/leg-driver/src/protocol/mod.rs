@@ -275,12 +275,34 @@ pub trait MotorProtocol: Send {
     /// The motor's value ranges.
     fn ranges(&self) -> &MotorRanges;
     /// Requests to send to motor `id` on tick `tick` after every motor's command, for state the
-    /// command's reply lacks (RMD-X: the 0.01 deg angle, the error flags, these also whenever
-    /// `errors_now`, to confirm a reported error); written into `out`, returns how many.
-    /// Default: none.
-    fn poll_frames(&self, id: u8, tick: u64, errors_now: bool, out: &mut [CanFrame; 2]) -> usize {
-        let _ = (id, tick, errors_now, out);
+    /// command's reply lacks (RMD-X: the 0.01 deg angle and the error flags at a fraction of the
+    /// ticks, the error flags also whenever `errors_now`, to confirm a reported error); `slot`
+    /// is the motor's place on the bus (0 hip, 1 knee), so that motors are polled on different
+    /// ticks. Written into `out`, returns how many. Default: none.
+    fn poll_frames(
+        &self,
+        id: u8,
+        slot: usize,
+        tick: u64,
+        errors_now: bool,
+        out: &mut [CanFrame; 2],
+    ) -> usize {
+        let _ = (id, slot, tick, errors_now, out);
         0
+    }
+    /// When the command reply's angle is coarser than the angle a poll reads (RMD-X: whole
+    /// degrees against 0.01 deg), the two steps `(reply, poll)`, rad: between poll reads the host
+    /// carries the polled angle forward with the replies' speeds, on the poll's grid, as long as
+    /// it stays within one reply step of the reply's angle. `None` (default): the reply's angle
+    /// is the finest there is.
+    fn angle_steps(&self) -> Option<(f64, f64)> {
+        None
+    }
+    /// The request that reads motor `id`'s fine angle (see [`MotorProtocol::angle_steps`]); the
+    /// driver sends it once at activation so the start pose is read finely. Default: none.
+    fn angle_request(&self, id: u8) -> Option<CanFrame> {
+        let _ = id;
+        None
     }
     /// Decode a reply to a poll request: `None` when `frame` is not one (then it is a command
     /// reply for [`MotorProtocol::decode_reply`]), `Some(Err)` when it is one but malformed.

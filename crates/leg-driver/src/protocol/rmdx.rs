@@ -22,8 +22,10 @@
 //!
 //! - [`MotorProtocol::encode_command`] sends `0xA1` with `iq = t_ff / (kt * N)` (torque
 //!   constant and gear ratio from the motor model, [`MotorRanges::output_torque_per_amp`]),
-//!   `t_ff` clamped to `[t_min, t_max]` first and the current rounded toward zero, so the
-//!   decoded torque never exceeds the clamp. NaN sends 0 A. `p_des`, `v_des`, `kp` and `kd` are
+//!   `t_ff` clamped to `[t_min, t_max]` first and the current rounded to the nearest 0.01 A
+//!   within the clamp, so the decoded torque never exceeds the clamp and has no bias (rounding
+//!   toward zero would apply half a step less torque on average than the estimators are
+//!   told). NaN sends 0 A. `p_des`, `v_des`, `kp` and `kd` are
 //!   not representable in this command and are ignored: folding motor-side gains into the
 //!   torque would need the motor's current state, which a stateless encoder does not have.
 //!   Instead [`MotorProtocol::motor_side_gains`] is false: the configuration refuses
@@ -43,21 +45,30 @@
 //!   range (it is only logged). The reply has no fault code: `fault` is always 0 (the error
 //!   flags come with `0x9A`, below).
 //! - Resolution: the `0xA1` reply reports the angle in whole degrees (17.5 mrad) and the speed
-//!   in whole deg/s. So after every motor's command the driver also sends, through
-//!   [`MotorProtocol::poll_frames`], `0x92` (read multi-turn angle; reply
-//!   `[92 00 00 00 a0 a1 a2 a3]`, output-shaft angle int32 in 0.01 deg/LSB, e.g.
-//!   `A0 8C 00 00` = 36000 = 360 deg) to each motor every tick, and `0x9A` (read motor status 1
-//!   and error flags; reply `[9A temp 00 brake v_lo v_hi e_lo e_hi]`: temperature int8 1 degC,
-//!   brake-release state, supply voltage uint16 0.1 V, error flags uint16) to each motor every
-//!   [`ERROR_POLL_TICKS`] ticks, staggered by motor id. The motor answers each request in the
-//!   order received, so the `0x92` reply follows the `0xA1` reply and its angle replaces the
-//!   whole-degree one (a lost `0x92` reply leaves that tick with the coarse angle). An error
+//!   in whole deg/s. So, through [`MotorProtocol::poll_frames`], the driver also sends one
+//!   motor at a time, every [`ANGLE_POLL_TICKS`] ticks per motor, after the tick's commands,
+//!   `0x92` (read multi-turn angle; reply `[92 00 00 00 a0 a1 a2 a3]`, output-shaft angle int32
+//!   in 0.01 deg/LSB, e.g. `A0 8C 00 00` = 36000 = 360 deg), and every tenth turn instead `0x9A`
+//!   (read motor status 1 and error flags; reply `[9A temp 00 brake v_lo v_hi e_lo e_hi]`:
+//!   temperature int8 1 degC, brake-release state, supply voltage uint16 0.1 V, error flags
+//!   uint16), so each motor's error flags every [`ERROR_POLL_TICKS`] ticks. The motor answers
+//!   each request in the order received, so a `0x92` reply follows the `0xA1` reply and its
+//!   angle replaces the whole-degree one. Between two `0x92` reads the driver carries the fine
+//!   angle forward with the replies' speeds (trapezoidal, over the time between replies),
+//!   reports it on the 0.01 deg grid and checks it against each reply's whole degrees: off by
+//!   more than one degree (a lost or damaged read, a slipping estimate) it falls back to the
+//!   reply's angle until the next `0x92` ([`MotorProtocol::angle_steps`]). With speeds
+//!   rounded to 1 deg/s the carried angle drifts by at most 0.01 deg over the up to
+//!   2 x [`ANGLE_POLL_TICKS`] ticks between two angle reads (still finer than the MIT
+//!   protocol's 16-bit angle over +-12.5 rad, 0.022 deg). At activation the driver reads
+//!   `0x92` once so the start pose is fine ([`MotorProtocol::angle_request`]). An error
 //!   flag set is read again on the next tick; set in both reads it is a motor fault
 //!   ([`ERROR_FLAGS`] names the bits), so one damaged reply does not stop the robot.
-//! - Bus time: two motors with `0xA1` and `0x92` are 8 frames per tick, about 0.9 to 1.1 ms of
-//!   a 1 Mbit/s bus (111 to 135 bits per 8-byte frame with stuffing). At a 1 ms period that is
-//!   more than the bus has: on a real bus run this protocol at `realtime.period = "2 ms"` or put
-//!   the motors on two CAN interfaces. The simulated bus has no bit timing.
+//! - Bus time: each tick carries one `0xA1` command and its reply per motor (4 frames for two
+//!   motors), and on one tick in five one poll request and its reply (6 frames): 4.4 frames per
+//!   tick on average. An 8-byte standard frame is 111 bits, up to 135 with bit stuffing, so at
+//!   1 Mbit/s and 1 kHz the bus is 49 to 59 % loaded on average and at most 81 % on the busiest
+//!   tick (0.67 to 0.81 ms of the 1 ms period). The simulated bus has no bit timing.
 //!
 //! # Sources (checked against public documents; the code is written from the layout, not copied)
 //!
@@ -146,8 +157,20 @@ pub const CMD_READ_ANGLE: u8 = 0x92;
 /// Read motor status 1 and error flags.
 pub const CMD_STATUS_1: u8 = 0x9A;
 
-/// Ticks between two error-flag reads (`0x9A`) of one motor.
+/// Ticks between two error-flag reads (`0x9A`) of one motor (a multiple of
+/// [`ANGLE_POLL_TICKS`]: the error read takes the angle read's turn).
 pub const ERROR_POLL_TICKS: u64 = 100;
+/// Ticks between two poll requests to one motor (a `0x92` angle read, or every
+/// `ERROR_POLL_TICKS / ANGLE_POLL_TICKS`-th time the `0x9A` error read instead); the motors on a
+/// bus take turns, half this apart (see [`poll_phase`]).
+pub const ANGLE_POLL_TICKS: u64 = 10;
+
+/// The tick (modulo [`ANGLE_POLL_TICKS`]) on which the motor in bus slot `slot` is polled:
+/// slot 0 on 0, slot 1 on half the interval, so no tick carries two requests of two motors.
+pub fn poll_phase(slot: usize) -> u64 {
+    (slot as u64 * (ANGLE_POLL_TICKS / 2)) % ANGLE_POLL_TICKS
+}
+
 /// Angle of one LSB of the `0x92` reply, deg.
 pub const FINE_DEG_PER_LSB: f64 = 0.01;
 /// Supply voltage the simulated motors report in their `0x9A` reply, V.
@@ -291,7 +314,8 @@ impl RmdxProtocol {
     }
 
     /// Output torque (N m) to the command's current in LSB (0.01 A), clamped to the torque
-    /// range and rounded toward zero, so `lsb * 0.01 * nm_per_amp` stays inside the range.
+    /// range and rounded to the nearest LSB within it, so `lsb * 0.01 * nm_per_amp` stays
+    /// inside the range and is off by at most half an LSB.
     pub fn torque_to_lsb(&self, torque: f64) -> i16 {
         let k = self.nm_per_amp;
         if k <= 0.0 || torque.is_nan() {
@@ -300,12 +324,9 @@ impl RmdxProtocol {
         let r = &self.ranges;
         let per_lsb = AMPS_PER_LSB * k;
         let n = torque.clamp(r.t_min, r.t_max) / per_lsb;
-        // Toward zero, with a millionth of an LSB of slack for decimal inputs like 1.00 A.
-        let n = if n >= 0.0 {
-            (n + 1e-6).floor()
-        } else {
-            (n - 1e-6).ceil()
-        };
+        // To the nearest step (the motor then applies the commanded torque without bias), but
+        // never past the range: the largest representable step inside it is the clamp.
+        let n = n.round();
         let lo = (r.t_min / per_lsb).ceil().max(f64::from(i16::MIN));
         let hi = (r.t_max / per_lsb).floor().min(f64::from(i16::MAX));
         n.clamp(lo.min(hi), hi) as i16
@@ -463,15 +484,43 @@ impl MotorProtocol for RmdxProtocol {
         &self.ranges
     }
 
-    fn poll_frames(&self, id: u8, tick: u64, errors_now: bool, out: &mut [CanFrame; 2]) -> usize {
+    fn poll_frames(
+        &self,
+        id: u8,
+        slot: usize,
+        tick: u64,
+        errors_now: bool,
+        out: &mut [CanFrame; 2],
+    ) -> usize {
         let base = COMMAND_ID_BASE + u32::from(id);
-        out[0] = CanFrame::new(base, &[CMD_READ_ANGLE, 0, 0, 0, 0, 0, 0, 0]);
-        if errors_now || (tick + u64::from(id)).is_multiple_of(ERROR_POLL_TICKS) {
-            out[1] = CanFrame::new(base, &[CMD_STATUS_1, 0, 0, 0, 0, 0, 0, 0]);
-            2
-        } else {
-            1
+        let errors = CanFrame::new(base, &[CMD_STATUS_1, 0, 0, 0, 0, 0, 0, 0]);
+        if errors_now {
+            // Confirming a reported error comes first; the angle is carried forward meanwhile.
+            out[0] = errors;
+            return 1;
         }
+        let phase = poll_phase(slot);
+        if tick % ANGLE_POLL_TICKS != phase {
+            return 0;
+        }
+        // Every tenth turn reads the error flags instead of the angle.
+        out[0] = if tick % ERROR_POLL_TICKS == (phase + ANGLE_POLL_TICKS) % ERROR_POLL_TICKS {
+            errors
+        } else {
+            CanFrame::new(base, &[CMD_READ_ANGLE, 0, 0, 0, 0, 0, 0, 0])
+        };
+        1
+    }
+
+    fn angle_steps(&self) -> Option<(f64, f64)> {
+        Some((DEG, FINE_DEG_PER_LSB * DEG))
+    }
+
+    fn angle_request(&self, id: u8) -> Option<CanFrame> {
+        Some(CanFrame::new(
+            COMMAND_ID_BASE + u32::from(id),
+            &[CMD_READ_ANGLE, 0, 0, 0, 0, 0, 0, 0],
+        ))
     }
 
     fn decode_poll_reply(&self, frame: &CanFrame) -> Option<Result<PollReply, DecodeError>> {
@@ -666,8 +715,8 @@ mod tests {
             let (id, c) = p.decode_command(&f).unwrap();
             assert_eq!(id, 5);
             assert!((c.t_ff - t).abs() <= 0.01 * k + 1e-9, "{t} -> {}", c.t_ff);
-            // Rounded toward zero: never more torque than asked for.
-            assert!(c.t_ff.abs() <= t.abs() + 1e-12);
+            // Rounded to the nearest step: off by at most half of one.
+            assert!((c.t_ff - t).abs() <= 0.005 * k + 1e-9, "{t} -> {}", c.t_ff);
             assert_eq!((c.p_des, c.v_des, c.kp, c.kd), (0.0, 0.0, 0.0, 0.0));
         }
         let reply = MotorReply {
@@ -910,39 +959,43 @@ mod tests {
     }
 
     #[test]
-    fn polls_every_tick_for_the_angle_and_staggered_for_the_errors() {
+    fn polls_one_motor_at_a_time_at_a_tenth_of_the_ticks() {
         let p = x10();
         let mut out = [CanFrame::default(); 2];
-        let mut error_ticks = Vec::new();
+        let mut angle = [Vec::new(), Vec::new()];
+        let mut errors = [Vec::new(), Vec::new()];
         for tick in 0..300 {
-            let n = p.poll_frames(3, tick, false, &mut out);
-            assert!(n >= 1);
-            assert_eq!(
-                (out[0].id, out[0].data),
-                (0x143, [0x92, 0, 0, 0, 0, 0, 0, 0])
-            );
-            assert_eq!(p.decode_poll(&out[0]), Some((3, Poll::Angle)));
-            if n == 2 {
-                assert_eq!(out[1].data, [0x9A, 0, 0, 0, 0, 0, 0, 0]);
-                assert_eq!(p.decode_poll(&out[1]), Some((3, Poll::Errors)));
-                error_ticks.push(tick);
+            let mut polled = 0;
+            for (slot, id) in [(0usize, 3u8), (1, 4)] {
+                let n = p.poll_frames(id, slot, tick, false, &mut out);
+                assert!(n <= 1);
+                polled += n;
+                if n == 1 {
+                    assert_eq!(out[0].id, 0x140 + u32::from(id));
+                    match p.decode_poll(&out[0]) {
+                        Some((i, Poll::Angle)) if i == id => angle[slot].push(tick),
+                        Some((i, Poll::Errors)) if i == id => errors[slot].push(tick),
+                        other => panic!("{other:?}"),
+                    }
+                    // Requests are neither commands nor specials.
+                    assert_eq!(p.decode_command(&out[0]), None);
+                    assert_eq!(p.decode_special(&out[0]), None);
+                }
             }
-            // Requests are neither commands nor specials.
-            assert_eq!(p.decode_command(&out[0]), None);
-            assert_eq!(p.decode_special(&out[0]), None);
+            // Never two requests on one tick: at most 6 frames per tick with two motors.
+            assert!(polled <= 1, "tick {tick}");
         }
-        assert_eq!(error_ticks, vec![97, 197, 297]);
-        // Another motor is polled for errors on other ticks.
-        let mut other = Vec::new();
-        for tick in 0..300 {
-            if p.poll_frames(4, tick, false, &mut out) == 2 {
-                other.push(tick);
-            }
-        }
-        assert_eq!(other, vec![96, 196, 296]);
-        // A confirmation read is sent when asked for.
-        assert_eq!(p.poll_frames(4, 1, true, &mut out), 2);
-        assert_eq!(out[1].data[0], 0x9A);
+        assert_eq!(angle[0].len() + errors[0].len(), 30);
+        assert_eq!(angle[0][..3], [0, 20, 30]);
+        assert_eq!(angle[1][..3], [5, 25, 35]);
+        assert_eq!(errors, [vec![10, 110, 210], vec![15, 115, 215]]);
+        // A confirmation read is sent when asked for, whatever the tick.
+        assert_eq!(p.poll_frames(4, 1, 1, true, &mut out), 1);
+        assert_eq!(out[0].data, [0x9A, 0, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(
+            p.angle_request(2).unwrap().data,
+            [0x92, 0, 0, 0, 0, 0, 0, 0]
+        );
     }
 
     #[test]
