@@ -36,7 +36,7 @@ use crate::mcaplog::LogProducer;
 use crate::record::{Mode, TickRecord, fault};
 use crate::reference::{RefSample, Reference};
 use crate::rt::now_ns;
-use crate::sensors::Sensors;
+use crate::sensors::{Sensors, Truth};
 use crate::signals;
 use crate::stats::Histogram;
 pub use crate::supervisor::ExitReason;
@@ -521,7 +521,10 @@ impl<H: HardwareInterface> Driver<H> {
 
         let hw = self.hardware.read(time.now);
         let compute_start = self.clock.compute_start(woke);
+        // The sensors beside the motors, as of the state just read (in simulation the truth of
+        // the step the replies carry).
         let loadcell = self.sensors.loadcell(time.now);
+        let truth = self.sensors.truth();
         let decision = supervisor::step(&self.supervisor, self.state, &self.inputs(&hw, loadcell));
         let r = self.reference.sample(self.tick);
         let gain = self.reference.gain_ramp(self.tick);
@@ -535,7 +538,7 @@ impl<H: HardwareInterface> Driver<H> {
             &hw,
             &r,
             &out,
-            loadcell,
+            (loadcell, truth),
             faults,
             time.period_error,
             compute_start,
@@ -572,7 +575,7 @@ impl<H: HardwareInterface> Driver<H> {
         hw: &HardwareState,
         r: &RefSample,
         out: &ControlOutput,
-        loadcell: Option<LoadCellInput>,
+        (loadcell, truth): (Option<LoadCellInput>, Truth),
         mut faults: u32,
         period_error: Option<i64>,
         compute_start: u64,
@@ -587,7 +590,6 @@ impl<H: HardwareInterface> Driver<H> {
             faults |= fault::ESTIMATE_INVALID;
         }
         let (grf, loadcell_age) = loadcell.map_or((f64::NAN, f64::NAN), |l| (l.grf, l.age));
-        let truth = self.sensors.truth();
         let compute_end = now_ns();
         let compute_ns = compute_end.saturating_sub(compute_start);
         self.stats.compute.record(compute_ns);
