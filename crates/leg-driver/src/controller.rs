@@ -19,8 +19,8 @@ use crate::control::{
 use crate::hardware::{Commands, HardwareState};
 use crate::protocol::{MotorCommand, MotorRanges};
 use crate::record::{Mode, fault};
-use crate::reference::RefSample;
 use crate::safety::{Seen, Steps, Window};
+use crate::setpoints::Setpoint;
 use crate::transmission::Transmission;
 
 /// What the controller decided for one tick.
@@ -93,7 +93,7 @@ impl Controller {
         &self,
         mode: Mode,
         hw: &HardwareState,
-        r: &RefSample,
+        r: &Setpoint,
         gain: f64,
         state_ok: bool,
     ) -> ControlOutput {
@@ -119,7 +119,7 @@ impl Controller {
         }
     }
 
-    fn host_pd(&self, hw: &HardwareState, r: &RefSample, g: f64, state_ok: bool) -> ControlOutput {
+    fn host_pd(&self, hw: &HardwareState, r: &Setpoint, g: f64, state_ok: bool) -> ControlOutput {
         let tau = if state_ok {
             host_pd(hw.q, hw.dq, r.q_d, r.dq_d, g * self.kp, g * self.kd)
         } else {
@@ -137,7 +137,7 @@ impl Controller {
         }
     }
 
-    fn motor_pd(&self, hw: &HardwareState, r: &RefSample, g: f64) -> ControlOutput {
+    fn motor_pd(&self, hw: &HardwareState, r: &Setpoint, g: f64) -> ControlOutput {
         let seen = hw.motors.map(|m| Seen {
             pos: m.position,
             vel: m.velocity,

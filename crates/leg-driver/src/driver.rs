@@ -8,7 +8,8 @@
 //!   after encoding);
 //! - [`crate::supervisor`]: watchdogs, limits, NaN, load-cell staleness and the mode machine,
 //!   a pure `step`;
-//! - [`crate::reference`]: soft start at the pose read back, homing, the trajectory;
+//! - [`crate::setpoints`]: soft start at the pose read back, homing, then the
+//!   [`crate::reference`];
 //! - [`crate::controller`]: the command of the mode;
 //! - [`crate::estimators`]: the learned estimate and the observers, after the write so they do
 //!   not delay the command;
@@ -22,7 +23,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use leg_model::{JointState, Trajectory};
+use leg_model::JointState;
 use thiserror::Error;
 
 use crate::can::CanError;
@@ -34,9 +35,10 @@ use crate::estimators::EstimatorSet;
 use crate::hardware::{Commands, HardwareInterface, HardwareState};
 use crate::mcaplog::LogProducer;
 use crate::record::{Mode, TickRecord, fault};
-use crate::reference::{RefSample, Reference};
+use crate::reference::Reference;
 use crate::rt::now_ns;
 use crate::sensors::{Sensors, Truth};
+use crate::setpoints::{Setpoint, Setpoints};
 use crate::signals;
 use crate::stats::Histogram;
 pub use crate::supervisor::ExitReason;
@@ -94,8 +96,9 @@ pub struct DriverParts<H: HardwareInterface> {
     pub hardware: H,
     /// The checked configuration.
     pub config: Config,
-    /// Hip-height trajectory (time 0 = end of homing and settling).
-    pub trajectory: Trajectory,
+    /// The reference: a hip-height trajectory or joint references (time 0 = end of homing and
+    /// settling).
+    pub trajectory: Reference,
     /// Time to follow the trajectory, s.
     pub duration: f64,
     /// Estimators.
@@ -212,7 +215,7 @@ pub struct Driver<H: HardwareInterface> {
     hardware: H,
     supervisor: SupervisorConfig,
     state: SupervisorState,
-    reference: Reference,
+    setpoints: Setpoints,
     controller: Controller,
     estimators: EstimatorSet,
     sensors: Sensors,
@@ -237,7 +240,7 @@ impl<H: HardwareInterface> Driver<H> {
         let ticks = |s: f64| (s / period).round().max(0.0) as u64;
         let w = &c.file.watchdog;
         let h = &c.file.homing;
-        let reference = Reference::new(
+        let setpoints = Setpoints::new(
             c.robot.clone(),
             p.trajectory,
             limits,
@@ -255,7 +258,7 @@ impl<H: HardwareInterface> Driver<H> {
             nan_ticks: w.nan_ticks.max(1),
             loadcell_stale: w.loadcell_stale.get(),
             on_stale: w.on_stale_loadcell,
-            lead_ticks: reference.lead_ticks(),
+            lead_ticks: setpoints.lead_ticks(),
             run_ticks: ticks(p.duration),
         };
         let controller =
@@ -265,7 +268,7 @@ impl<H: HardwareInterface> Driver<H> {
             hardware: p.hardware,
             supervisor,
             state: SupervisorState::new(Mode::Unconfigured),
-            reference,
+            setpoints,
             controller,
             estimators: p.estimators,
             sensors: p.sensors,
@@ -295,7 +298,7 @@ impl<H: HardwareInterface> Driver<H> {
     /// check, or a stop is requested meanwhile, both motors are sent Disable before the error
     /// returns (mode Off).
     pub fn start(&mut self) -> Result<(), DriverError> {
-        self.reference.plan()?;
+        self.setpoints.plan()?;
         let r = self.activate();
         if r.is_err() {
             self.deactivate();
@@ -340,7 +343,7 @@ impl<H: HardwareInterface> Driver<H> {
     /// Take the current pose as the start (soft start and homing begin here) and the current
     /// time as the loop's time zero.
     fn rebase(&mut self) {
-        self.reference.set_start(self.hardware.state().q);
+        self.setpoints.set_start(self.hardware.state().q);
         self.t0_ns = self.clock.start();
         self.hardware.reset_watchdogs(self.t0_ns);
     }
@@ -526,8 +529,8 @@ impl<H: HardwareInterface> Driver<H> {
         let loadcell = self.sensors.loadcell(time.now);
         let truth = self.sensors.truth();
         let decision = supervisor::step(&self.supervisor, self.state, &self.inputs(&hw, loadcell));
-        let r = self.reference.sample(self.tick);
-        let gain = self.reference.gain_ramp(self.tick);
+        let r = self.setpoints.sample(self.tick);
+        let gain = self.setpoints.gain_ramp(self.tick);
         let out = self
             .controller
             .compute(decision.state.mode, &hw, &r, gain, decision.state_ok);
@@ -573,7 +576,7 @@ impl<H: HardwareInterface> Driver<H> {
     fn estimate_and_log(
         &mut self,
         hw: &HardwareState,
-        r: &RefSample,
+        r: &Setpoint,
         out: &ControlOutput,
         (loadcell, truth): (Option<LoadCellInput>, Truth),
         mut faults: u32,

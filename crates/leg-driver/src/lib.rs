@@ -9,7 +9,7 @@
 //! protocols), [`transmission`], [`loadcell`], [`config`], [`control`] (PD and limits),
 //! [`driver`] (the loop, one line per stage), [`hardware`] (the hardware interface: lifecycle,
 //! read, write; the CAN backend), [`supervisor`] (watchdogs, limits and the mode machine as a
-//! pure step), [`reference`] (soft start, homing, trajectory), [`controller`] (the command of
+//! pure step), [`reference`] (what the loop follows), [`setpoints`] (soft start, homing, then the reference), [`controller`] (the command of
 //! each mode), [`sensors`] (load cell, simulator truth), [`clock`] (real or logical time),
 //! [`safety`] (the output guard), [`sim`] (simulated motors),
 //! [`mcaplog`] (logging and reading), [`export`] (measured-log CSV), [`emulate`] (simulated
@@ -38,6 +38,7 @@ pub mod reference;
 pub mod rt;
 pub mod safety;
 pub mod sensors;
+pub mod setpoints;
 pub mod signals;
 pub mod sim;
 pub mod stats;

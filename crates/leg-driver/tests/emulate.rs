@@ -42,7 +42,7 @@ fn a_driver_runs_against_the_emulated_motors_over_a_bus() {
             &cfg,
             &clock,
         ),
-        trajectory: build_trajectory(&cfg, TrajectoryKind::Sine, 1.0),
+        trajectory: build_trajectory(&cfg, TrajectoryKind::Sine, 1.0).into(),
         duration: 1.0,
         estimators: EstimatorSet::empty(),
         sensors: Sensors::none(),

@@ -304,7 +304,7 @@ fn driver_with_hip(
             &cfg,
             &clock,
         ),
-        trajectory: leg_driver::app::build_trajectory(&cfg, opts.trajectory, 3.0),
+        trajectory: leg_driver::app::build_trajectory(&cfg, opts.trajectory, 3.0).into(),
         duration: 3.0,
         estimators: EstimatorSet::empty(),
         sensors: Sensors::none(),
