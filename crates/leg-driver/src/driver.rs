@@ -27,11 +27,11 @@ use leg_model::JointState;
 use thiserror::Error;
 
 use crate::can::CanError;
-use crate::clock::Clock;
+use crate::clock::{Clock, TickTime};
 use crate::config::Config;
 use crate::control::{Limits, torque_command};
 use crate::controller::{ControlOutput, Controller};
-use crate::estimators::EstimatorSet;
+use crate::estimators::{EstimatorOutputs, EstimatorSet};
 use crate::hardware::{Commands, HardwareInterface, HardwareState};
 use crate::mcaplog::LogProducer;
 use crate::record::{Mode, TickRecord, fault};
@@ -208,6 +208,18 @@ impl LoopStats {
         })
         .to_string()
     }
+}
+
+/// What the stages of one tick produced, for the statistics and the log.
+struct Stages {
+    time: TickTime,
+    compute_start: u64,
+    hw: HardwareState,
+    sensed: (Option<LoadCellInput>, Truth),
+    setpoint: Setpoint,
+    out: ControlOutput,
+    est: EstimatorOutputs,
+    faults: u32,
 }
 
 /// The running loop over the motors `H`.
@@ -513,48 +525,66 @@ impl<H: HardwareInterface> Driver<H> {
         self.log.take()
     }
 
-    /// One tick; true when the loop has ended.
+    /// One tick, one line per stage; true when the loop has ended.
     fn tick_once(&mut self) -> bool {
-        let deadline = self.t0_ns + self.tick * self.period_ns;
-        let time = self.clock.begin_tick(deadline);
-        if let Some(e) = time.period_error {
-            self.stats.period_error.record(e.max(0) as u64);
-        }
+        let time = self
+            .clock
+            .begin_tick(self.t0_ns + self.tick * self.period_ns);
         let woke = now_ns();
-
         let hw = self.hardware.read(time.now);
         let compute_start = self.clock.compute_start(woke);
-        // The sensors beside the motors, as of the state just read (in simulation the truth of
-        // the step the replies carry).
-        let loadcell = self.sensors.loadcell(time.now);
-        let truth = self.sensors.truth();
-        let decision = supervisor::step(&self.supervisor, self.state, &self.inputs(&hw, loadcell));
-        let r = self.setpoints.sample(self.tick);
+        let sensed = self.sense(time.now);
+        let decision = supervisor::step(&self.supervisor, self.state, &self.inputs(&hw, sensed.0));
+        let setpoint = self.setpoints.sample(self.tick);
         let gain = self.setpoints.gain_ramp(self.tick);
-        let out = self
-            .controller
-            .compute(decision.state.mode, &hw, &r, gain, decision.state_ok);
+        let out =
+            self.controller
+                .compute(decision.state.mode, &hw, &setpoint, gain, decision.state_ok);
         let written = self.hardware.write(&out.commands);
         self.state = supervisor::after_write(decision.state, self.tick, written);
-        let faults = decision.faults | out.faults | written;
-        self.estimate_and_log(
-            &hw,
-            &r,
-            &out,
-            (loadcell, truth),
-            faults,
-            time.period_error,
+        let (est, est_faults) = self.estimate(&hw, &out);
+        let faults = decision.faults | out.faults | written | est_faults;
+        self.log(&Stages {
+            time,
             compute_start,
-        );
+            hw,
+            sensed,
+            setpoint,
+            out,
+            est,
+            faults,
+        });
+        self.next_tick();
+        decision.done
+    }
 
-        // Next deadline; a late loop skips the ticks it missed (counted) instead of bursting.
+    /// The sensors beside the motors as of `now` (ns), read right after the hardware: the load
+    /// cell, and in simulation the truth of the step whose replies the read decoded.
+    fn sense(&self, now: u64) -> (Option<LoadCellInput>, Truth) {
+        (self.sensors.loadcell(now), self.sensors.truth())
+    }
+
+    /// The estimators, after the write so they do not delay the command; returns their
+    /// outputs and [`fault::ESTIMATE_INVALID`] when the learned estimate is not valid.
+    fn estimate(&mut self, hw: &HardwareState, out: &ControlOutput) -> (EstimatorOutputs, u32) {
+        let js = JointState {
+            q: hw.q,
+            dq: hw.dq,
+            tau: out.tau,
+        };
+        let est = self.estimators.update(&js);
+        let invalid = self.estimators.learned.is_some() && !est.learned.valid;
+        (est, if invalid { fault::ESTIMATE_INVALID } else { 0 })
+    }
+
+    /// Advance to the next deadline; a late real-time loop skips the ticks it missed (counted
+    /// as deadline misses) instead of bursting.
+    fn next_tick(&mut self) {
         self.tick += 1;
-        let behind = self
-            .clock
-            .ticks_behind(self.t0_ns + self.tick * self.period_ns, self.period_ns);
+        let next = self.t0_ns + self.tick * self.period_ns;
+        let behind = self.clock.ticks_behind(next, self.period_ns);
         self.stats.deadline_misses += behind;
         self.tick += behind;
-        decision.done
     }
 
     /// The supervisor's inputs of this tick.
@@ -570,32 +600,18 @@ impl<H: HardwareInterface> Driver<H> {
         }
     }
 
-    /// The estimators (after the write: they do not delay the command), the statistics and
-    /// the log record of this tick, whose fault bits so far are `faults`.
-    #[allow(clippy::too_many_arguments)] // one tick's stage results
-    fn estimate_and_log(
-        &mut self,
-        hw: &HardwareState,
-        r: &Setpoint,
-        out: &ControlOutput,
-        (loadcell, truth): (Option<LoadCellInput>, Truth),
-        mut faults: u32,
-        period_error: Option<i64>,
-        compute_start: u64,
-    ) {
-        let js = JointState {
-            q: hw.q,
-            dq: hw.dq,
-            tau: out.tau,
-        };
-        let est = self.estimators.update(&js);
-        if self.estimators.learned.is_some() && !est.learned.valid {
-            faults |= fault::ESTIMATE_INVALID;
-        }
-        let (grf, loadcell_age) = loadcell.map_or((f64::NAN, f64::NAN), |l| (l.grf, l.age));
+    /// The statistics and the log record of this tick (its deadline checked last, once the
+    /// compute time is known).
+    fn log(&mut self, st: &Stages) {
+        let mut faults = st.faults;
+        let (hw, r, out, est, truth) = (&st.hw, &st.setpoint, &st.out, &st.est, &st.sensed.1);
+        let (grf, loadcell_age) = (st.sensed.0).map_or((f64::NAN, f64::NAN), |l| (l.grf, l.age));
         let compute_end = now_ns();
-        let compute_ns = compute_end.saturating_sub(compute_start);
+        let compute_ns = compute_end.saturating_sub(st.compute_start);
         self.stats.compute.record(compute_ns);
+        if let Some(e) = st.time.period_error {
+            self.stats.period_error.record(e.max(0) as u64);
+        }
         let deadline = self.t0_ns + self.tick * self.period_ns;
         if self.clock.missed(compute_end, deadline, self.period_ns) {
             faults |= fault::DEADLINE_MISS;
@@ -630,7 +646,7 @@ impl<H: HardwareInterface> Driver<H> {
                 sim_grf_x: truth.grf_x,
                 sim_z: truth.z,
                 sim_contact: truth.contact,
-                period_error_ns: period_error.unwrap_or(0),
+                period_error_ns: st.time.period_error.unwrap_or(0),
                 compute_ns,
                 replies: hw.motors.map(|m| m.replies),
                 dropped: 0,
