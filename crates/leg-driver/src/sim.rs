@@ -18,7 +18,7 @@ use std::time::Duration;
 use leg_model::Robot;
 
 use crate::can::mock::MockBus;
-use crate::can::{CanBus, CanError};
+use crate::can::{CanBus, CanError, CanFrame};
 use crate::latest::Latest;
 use crate::protocol::{MotorCommand, MotorProtocol, MotorReply, Special};
 use crate::rt::now_ns;
@@ -251,27 +251,78 @@ pub fn spawn_sim_motors(
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new()
         .name("sim-motors".into())
-        .spawn(move || run_sim_motors(setup, &shared))
+        .spawn(move || run_sim_motors(setup, shared))
 }
 
-fn run_sim_motors(mut s: SimMotorsSetup, shared: &SimShared) {
-    s.bus.bind_current_thread();
-    if let Some(p) = s.realtime_priority {
+fn run_sim_motors(setup: SimMotorsSetup, shared: Arc<SimShared>) {
+    setup.bus.bind_current_thread();
+    if let Some(p) = setup.realtime_priority {
         // Best effort: without it the simulated motors answer late on a busy machine.
         let _ = crate::rt::set_thread_fifo(p);
     }
-    let mut enabled = [false; 2];
-    let mut last: [Option<MotorCommand>; 2] = [None; 2];
-    let mut fresh = [false; 2];
-    let mut out = s.plant.output();
-    let logical = s.logical_clock.clone();
-    let publish = |out: &SimOutput, _steps: u64| {
-        let stamp = match &logical {
+    let mut m = SimMotors::new(setup, shared);
+    loop {
+        // A stop is honoured once no frame is waiting, so the last frames the driver sent
+        // (its Disable) are still acted on.
+        let frame = match m.s.bus.recv_timeout(Duration::from_millis(20)) {
+            Ok(Some(f)) => f,
+            _ if m.shared.stop.load(Ordering::Relaxed) => break,
+            Ok(None) | Err(CanError::ErrorFrame { .. }) => continue,
+            Err(CanError::BusOff) => {
+                std::thread::sleep(Duration::from_millis(1));
+                continue;
+            }
+            Err(_) => continue,
+        };
+        m.handle(&frame);
+    }
+}
+
+/// The simulated motors' firmware and plant, driven frame by frame: on their own thread
+/// ([`spawn_sim_motors`]) or in the caller's ([`SimMotors::pump`], see
+/// [`crate::hardware::sim::SimBus`]).
+pub struct SimMotors {
+    s: SimMotorsSetup,
+    shared: Arc<SimShared>,
+    enabled: [bool; 2],
+    last: [Option<MotorCommand>; 2],
+    fresh: [bool; 2],
+    out: SimOutput,
+}
+
+impl SimMotors {
+    /// The motors of `setup`, at rest and disabled; publishes the plant's first output.
+    pub fn new(setup: SimMotorsSetup, shared: Arc<SimShared>) -> Self {
+        let out = setup.plant.output();
+        let m = Self {
+            s: setup,
+            shared,
+            enabled: [false; 2],
+            last: [None; 2],
+            fresh: [false; 2],
+            out,
+        };
+        m.publish();
+        m
+    }
+
+    /// Act on every frame waiting on the motors' end of the bus, without waiting.
+    pub fn pump(&mut self) {
+        while let Ok(Some(f)) = self.s.bus.recv_timeout(Duration::ZERO) {
+            self.handle(&f);
+        }
+    }
+
+    fn publish(&self) {
+        let stamp = match &self.s.logical_clock {
             Some(c) => c.load(Ordering::Acquire),
             None => now_ns(),
         };
-        shared.loadcell.publish([out.grf_measured, f64::NAN], stamp);
-        shared.truth.publish(
+        let out = &self.out;
+        self.shared
+            .loadcell
+            .publish([out.grf_measured, f64::NAN], stamp);
+        self.shared.truth.publish(
             [
                 out.grf,
                 out.grf_x,
@@ -280,67 +331,67 @@ fn run_sim_motors(mut s: SimMotorsSetup, shared: &SimShared) {
             ],
             stamp,
         );
-    };
-    publish(&out, 0);
-    loop {
-        // A stop is honoured once no frame is waiting, so the last frames the driver sent
-        // (its Disable) are still acted on.
-        let frame = match s.bus.recv_timeout(Duration::from_millis(20)) {
-            Ok(Some(f)) => f,
-            _ if shared.stop.load(Ordering::Relaxed) => break,
-            Ok(None) | Err(CanError::ErrorFrame { .. }) => continue,
-            Err(CanError::BusOff) => {
-                std::thread::sleep(Duration::from_millis(1));
-                continue;
-            }
-            Err(_) => continue,
-        };
+    }
+
+    fn step_and_reply(&mut self) {
+        self.out = step(
+            &mut self.s,
+            &self.enabled,
+            &self.last,
+            &self.out,
+            &self.shared,
+        );
+        self.publish();
+        reply_all(&mut self.s, &mut self.fresh, &self.out, &self.shared);
+    }
+
+    /// Act on one frame as the motors' firmware does: Enable, Disable and set-zero; read
+    /// requests answered at once; a command kept until both motors have one, then the plant
+    /// steps and both answer.
+    pub fn handle(&mut self, frame: &CanFrame) {
+        let (s, shared) = (&mut self.s, &*self.shared);
         // Route by the protocol's addressing (MIT: CAN id = motor id; RMD-X: 0x140 + id).
-        let Some(i) = (0..2).find(|&i| s.protocols[i].command_target(&frame) == Some(s.ids[i]))
+        let Some(i) = (0..2).find(|&i| s.protocols[i].command_target(frame) == Some(s.ids[i]))
         else {
             shared.bad_frames.fetch_add(1, Ordering::Relaxed);
-            continue;
+            return;
         };
         let proto = &s.protocols[i];
-        if let Some((_, sp)) = proto.decode_special(&frame) {
+        if let Some((_, sp)) = proto.decode_special(frame) {
             match sp {
-                Special::Enable => enabled[i] = true,
+                Special::Enable => self.enabled[i] = true,
                 Special::Disable => {
-                    enabled[i] = false;
-                    last[i] = None;
+                    self.enabled[i] = false;
+                    self.last[i] = None;
                 }
                 Special::SetZero => {}
             }
-            shared.enabled[i].store(enabled[i], Ordering::Relaxed);
-            reply(&mut s, i, &out, shared, Some(sp));
-            continue;
+            shared.enabled[i].store(self.enabled[i], Ordering::Relaxed);
+            reply(s, i, &self.out, shared, Some(sp));
+            return;
         }
         // A read request (RMD-X 0x92 angle, 0x9A error flags): answered at once with the state
         // the motor has now, as firmware does.
-        if let Some((_, poll)) = proto.decode_poll(&frame) {
-            let r = motor_state(&s, i, &out, shared);
+        if let Some((_, poll)) = proto.decode_poll(frame) {
+            let r = motor_state(s, i, &self.out, shared);
             if let Some(f) = s.protocols[i].encode_poll_reply(poll, &r) {
                 let _ = s.bus.send(&f);
             }
-            continue;
+            return;
         }
-        let Some((_, cmd)) = proto.decode_command(&frame) else {
+        let Some((_, cmd)) = proto.decode_command(frame) else {
             shared.bad_frames.fetch_add(1, Ordering::Relaxed);
-            continue;
+            return;
         };
-        if fresh[i] {
+        if self.fresh[i] {
             // A new tick's command arrived before the other motor's: the other motor keeps its
             // last command (as firmware does) and the plant steps now.
-            out = step(&mut s, &enabled, &last, &out, shared);
-            publish(&out, shared.steps.load(Ordering::Relaxed));
-            reply_all(&mut s, &mut fresh, &out, shared);
+            self.step_and_reply();
         }
-        last[i] = Some(cmd);
-        fresh[i] = true;
-        if fresh[0] && fresh[1] {
-            out = step(&mut s, &enabled, &last, &out, shared);
-            publish(&out, shared.steps.load(Ordering::Relaxed));
-            reply_all(&mut s, &mut fresh, &out, shared);
+        self.last[i] = Some(cmd);
+        self.fresh[i] = true;
+        if self.fresh[0] && self.fresh[1] {
+            self.step_and_reply();
         }
     }
 }

@@ -15,12 +15,15 @@
 //! - active -> inactive (`on_deactivate`): Disable, a few times, best effort. Always safe to
 //!   call.
 //!
-//! Backends: [`can::CanHardware`] over any [`crate::can::CanBus`]: SocketCAN on the robot, the
-//! in-process mock bus with the simulated motors ([`crate::sim`]) on its other end for
-//! `leg-driver run --sim` (the same protocol bytes as on the robot), or a real interface with
+//! Backends: [`can::CanHardware`] over any [`crate::can::CanBus`]: SocketCAN on the robot; the
+//! in-process mock bus with the simulated motors ([`crate::sim`]) on their own thread at its
+//! other end for `leg-driver run --sim` (the same protocol bytes as on the robot); the
+//! simulator in the loop's own thread ([`sim::SimBus`]: the same motors and plant driven
+//! synchronously, for runs that depend on nothing but their inputs); or a real interface with
 //! `leg-driver emulate` answering.
 
 pub mod can;
+pub mod sim;
 
 use crate::can::BusState;
 use crate::driver::DriverError;
