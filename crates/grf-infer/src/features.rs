@@ -302,6 +302,15 @@ impl<T: Copy> Ring<T> {
         self.buf[self.head + self.cap - k]
     }
 
+    /// The sample `k` pushes ago, by reference (0 = newest; `k` beyond the capacity reads the
+    /// oldest): as [`Ring::ago`] without copying the sample out, for reading one component of
+    /// a wide sample.
+    #[inline(always)]
+    pub fn ago_ref(&self, k: usize) -> &T {
+        let k = k.min(self.cap - 1);
+        &self.buf[self.head + self.cap - k]
+    }
+
     /// The `n` most recent samples, oldest first, as one contiguous slice (the mirrored storage
     /// makes every window contiguous); `n` is capped at the capacity.
     #[inline(always)]
@@ -329,6 +338,7 @@ mod tests {
                     (i - 4).max(-1)
                 };
                 assert_eq!(r.ago(k), want, "i {i} k {k}");
+                assert_eq!(*r.ago_ref(k), want, "i {i} k {k}");
             }
         }
         assert_eq!(r.capacity(), 5);

@@ -235,6 +235,7 @@ impl Mlp {
 
     /// The lane layout when the forward pass uses it: an ensemble, the lane kernel on, and an
     /// instruction set with AVX2 and FMA.
+    #[inline]
     fn active_lanes(&self) -> Option<&Lanes> {
         let simd = matches!(self.isa, Isa::Avx2Fma | Isa::Avx512);
         self.lanes.as_ref().filter(|_| self.use_lanes && simd)

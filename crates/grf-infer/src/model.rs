@@ -134,11 +134,28 @@ impl BridgeNet {
     fn gate_closed(&self) -> Option<f32> {
         let m = self.stance_min?;
         let input = self.mlp.input();
-        // The window's lowest value, without a data-dependent exit (the early-exit loop was a
-        // visible share of the update's profile). NaN is never the minimum, as with `v < m`
-        // per value.
-        (input.iter().fold(f32::INFINITY, |a, &v| a.min(v)) < m).then_some(input[input.len() - 1])
+        (window_min(input) < m).then_some(input[input.len() - 1])
     }
+}
+
+/// The lowest value of `v` (`f32::INFINITY` when empty), without a data-dependent exit (the
+/// early-exit loop was a visible share of the update's profile) and in eight independent
+/// running minima, so the comparisons do not form one chain as long as the window. NaN is
+/// never the minimum (`f32::min`), as with `v < m` per value; the result is the same as one
+/// running minimum's (the minimum does not depend on the order).
+#[inline]
+fn window_min(v: &[f32]) -> f32 {
+    let mut lanes = [f32::INFINITY; 8];
+    let mut chunks = v.chunks_exact(8);
+    for c in &mut chunks {
+        for (l, &x) in lanes.iter_mut().zip(c) {
+            *l = l.min(x);
+        }
+    }
+    for (l, &x) in lanes.iter_mut().zip(chunks.remainder()) {
+        *l = l.min(x);
+    }
+    lanes.iter().fold(f32::INFINITY, |a, &l| a.min(l))
 }
 
 /// A parsed weights file: stage 1, the bridge, or both, and the raw metadata.
@@ -434,5 +451,31 @@ impl ModelFile {
             source,
         })?;
         ModelFile::from_bytes(&bytes).map_err(|e| e.in_file(path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::window_min;
+
+    #[test]
+    fn window_min_is_the_running_minimum_with_nan_never_chosen() {
+        for n in 0..=41usize {
+            for nan_at in [None, Some(0), Some(n / 2), Some(n.saturating_sub(1))] {
+                let mut v: Vec<f32> = (0..n)
+                    .map(|i| 40.0 + ((i * 7919) % 13) as f32 - 0.5 * i as f32)
+                    .collect();
+                if let (Some(k), true) = (nan_at, n > 0) {
+                    v[k] = f32::NAN;
+                }
+                let want = v.iter().fold(f32::INFINITY, |a, &x| a.min(x));
+                assert_eq!(
+                    window_min(&v).to_bits(),
+                    want.to_bits(),
+                    "n {n} nan {nan_at:?}"
+                );
+            }
+        }
+        assert_eq!(window_min(&[f32::NAN; 9]), f32::INFINITY);
     }
 }

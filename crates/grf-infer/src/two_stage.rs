@@ -293,7 +293,7 @@ impl GrfEstimator for TwoStageEstimator {
         }
         let input = self.s1.mlp.input_mut();
         for (d, &(comp, lag)) in input.iter_mut().zip(self.plan.iter()) {
-            *d = self.hist.ago(lag)[comp];
+            *d = self.hist.ago_ref(lag)[comp];
         }
         let y = self.s1.run();
         if !y.is_finite() {
