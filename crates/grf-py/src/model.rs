@@ -464,6 +464,12 @@ fn effect_names() -> Vec<&'static str> {
     EFFECT_NAMES.to_vec()
 }
 
+/// Every effect at its default (off: 0, `torque_scale` 1), `{name: value}` in the stable order.
+#[pyfunction]
+fn effect_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    effects_to_dict(py, &Effects::default())
+}
+
 /// Register this area's classes and functions on the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRobot>()?;
@@ -474,5 +480,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(torque_to_grf, m)?)?;
     m.add_function(wrap_pyfunction!(torque_view, m)?)?;
     m.add_function(wrap_pyfunction!(effect_names, m)?)?;
+    m.add_function(wrap_pyfunction!(effect_defaults, m)?)?;
     Ok(())
 }

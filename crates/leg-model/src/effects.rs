@@ -41,6 +41,21 @@ pub struct Effects {
     /// vocabulary on purpose: used to test that unexplained residuals are reported, not
     /// misattributed.
     pub knee_backlash: f64,
+    /// Time constant of the motor windings' thermal state, s (0 with a gain: no lag). Each
+    /// joint's state `theta` (N^2 m^2) follows its squared commanded torque, the I^2 R heating
+    /// (torque is current times the torque constant): `thermal_tau theta' = tau_cmd^2 - theta`,
+    /// from a cold start (`theta = 0`) when the plant is built.
+    pub thermal_tau: f64,
+    /// Fall of the torque per amp with the thermal state, 1/(N m)^2: applied joint torque =
+    /// `torque_scale * (1 - thermal_gain * theta) * tau_cmd` (the factor held at 0 or above).
+    /// A warm motor gives less torque than the torque reading assumes (0: off).
+    pub thermal_gain: f64,
+    /// Load-cell zero drift, N (either sign): the reading moves by `loadcell_drift * (1 -
+    /// exp(-t / loadcell_drift_tau))` over the run's time `t`, the same at every load, whatever
+    /// the robot does (0: off).
+    pub loadcell_drift: f64,
+    /// Time constant of the load-cell zero drift, s (0: the whole drift from the start).
+    pub loadcell_drift_tau: f64,
 }
 
 impl Default for Effects {
@@ -58,12 +73,16 @@ impl Default for Effects {
             encoder_noise: 0.0,
             grf_noise: 0.0,
             knee_backlash: 0.0,
+            thermal_tau: 0.0,
+            thermal_gain: 0.0,
+            loadcell_drift: 0.0,
+            loadcell_drift_tau: 0.0,
         }
     }
 }
 
 /// Names of all effects, in a stable order.
-pub const EFFECT_NAMES: [&str; 12] = [
+pub const EFFECT_NAMES: [&str; 16] = [
     "hip_coulomb",
     "knee_coulomb",
     "hip_viscous",
@@ -76,7 +95,15 @@ pub const EFFECT_NAMES: [&str; 12] = [
     "encoder_noise",
     "grf_noise",
     "knee_backlash",
+    "thermal_tau",
+    "thermal_gain",
+    "loadcell_drift",
+    "loadcell_drift_tau",
 ];
+
+/// Effects whose value may be negative (every other one is non-negative, `torque_scale`
+/// positive).
+pub const SIGNED_EFFECTS: [&str; 1] = ["loadcell_drift"];
 
 impl Effects {
     /// Mutable access to an effect parameter by name.
@@ -94,6 +121,10 @@ impl Effects {
             "encoder_noise" => &mut self.encoder_noise,
             "grf_noise" => &mut self.grf_noise,
             "knee_backlash" => &mut self.knee_backlash,
+            "thermal_tau" => &mut self.thermal_tau,
+            "thermal_gain" => &mut self.thermal_gain,
+            "loadcell_drift" => &mut self.loadcell_drift,
+            "loadcell_drift_tau" => &mut self.loadcell_drift_tau,
             _ => return None,
         })
     }
@@ -105,7 +136,7 @@ impl Effects {
     }
 
     /// Set an effect by name, validating its value (finite; non-negative except `torque_scale`,
-    /// which must be positive).
+    /// which must be positive, and the [`SIGNED_EFFECTS`]).
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), ModelError> {
         check_value(name, value)?;
         let slot = self.slot(name).ok_or_else(|| unknown(name))?;
@@ -172,7 +203,7 @@ fn check_value(name: &str, value: f64) -> Result<(), ModelError> {
         if value <= 0.0 {
             return Err(bad("must be positive"));
         }
-    } else if value < 0.0 {
+    } else if value < 0.0 && !SIGNED_EFFECTS.contains(&name) {
         return Err(bad("must be non-negative"));
     }
     Ok(())

@@ -7,9 +7,9 @@
 //!   height `h0` (m above the foot centre); `plant.step(tau_commanded: [f64; 2]) -> PlantState`
 //!   advances one control period (`robot.control_period`, 1 ms) and returns
 //!   `PlantState { t, q, dq, z, dz, grf: [fx, fz], contact }` (SI units). Physical effects
-//!   (joint Coulomb and viscous friction, guide friction, torque scale, extra base mass, knee
-//!   backlash) act inside. See [`plant`] for the model and solver settings.
-//! - [`Sensors`]: sensing effects (state delay, encoder noise, load-cell lag and noise), usable
+//!   (joint Coulomb and viscous friction, guide friction, torque scale, the thermal torque-constant drift,
+//!   extra base mass, knee backlash) act inside. See [`plant`] for the model and solver settings.
+//! - [`Sensors`]: sensing effects (state delay, encoder noise, load-cell lag, noise and zero drift), usable
 //!   on their own by the driver's simulated motors.
 //! - [`simulate_run`] / [`simulate_dataset`]: the PD controller on Plant + Sensors, producing the
 //!   project's measured-log columns; datasets run in parallel with rayon and are bit-for-bit
@@ -25,6 +25,7 @@ pub mod plant;
 pub mod run;
 pub mod sensors;
 pub mod sets;
+pub mod thermal;
 
 pub use error::SimError;
 pub use lifted::{lifted_into, simulate_lifted};
@@ -36,3 +37,4 @@ pub use run::{
 };
 pub use sensors::{Measured, Sensors};
 pub use sets::{SET_NAMES, trajectory_set, trajectory_set_within};
+pub use thermal::Thermal;

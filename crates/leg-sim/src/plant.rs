@@ -24,6 +24,8 @@
 //! - The only collider is the foot ball (radius `foot_radius`, centred at the calf tip) against a
 //!   fixed ground cuboid; both have the friction coefficient `foot_friction`. The ball rolls: its
 //!   contact point moves by `radius * calf rotation`.
+//! - `thermal_tau`, `thermal_gain`: the motors' thermal torque-constant drift
+//!   ([`crate::thermal`]), a factor on the commanded torques before `torque_scale`.
 //! - `knee_backlash > 0` adds a fourth DoF: a motor rotor on the thigh, coaxial with the knee,
 //!   carrying the knee armature. The motor torque acts on the rotor; the rotor drives the calf
 //!   through a stiff spring-damper that transmits nothing inside the dead band `|theta_rotor -
@@ -57,6 +59,7 @@
 //! from the foot–ground contact impulses of that step divided by `dt` (normal and friction, both
 //! world components). Rigid contact: a landing spike is the landing impulse over one step.
 
+use crate::thermal::Thermal;
 use leg_model::{Robot, kinematics};
 use rapier2d::math::{Real, Vector};
 use rapier2d::prelude::*;
@@ -125,6 +128,7 @@ pub struct Plant {
     ground_collider: ColliderHandle,
     foot_collider: ColliderHandle,
     torque_scale: f64,
+    thermal: Thermal,
     backlash: Option<Backlash>,
     dt: f64,
     steps: u64,
@@ -313,6 +317,7 @@ impl Plant {
             ground_collider,
             foot_collider,
             torque_scale: fx.torque_scale,
+            thermal: Thermal::new(fx, dt),
             backlash,
             dt,
             steps: 0,
@@ -450,12 +455,13 @@ impl Plant {
         ([sign * f[0] * inv_dt, sign * f[1] * inv_dt], any)
     }
 
-    /// Apply `tau_commanded` (N m at hip and knee, before `torque_scale`) for one control period
-    /// and return the state at its end.
+    /// Apply `tau_commanded` (N m at hip and knee, before `torque_scale` and the thermal
+    /// drift, [`crate::thermal`]) for one control period and return the state at its end.
     pub fn step(&mut self, tau_commanded: [f64; 2]) -> PlantState {
         let s = self.torque_scale;
-        let tau1 = s * tau_commanded[0];
-        let tau2 = s * tau_commanded[1];
+        let k = self.thermal.step(tau_commanded);
+        let tau1 = s * k[0] * tau_commanded[0];
+        let tau2 = s * k[1] * tau_commanded[1];
         // Joint torques as equal and opposite body torques on child and parent.
         let mut thigh_t = tau1;
         let calf_t;

@@ -6,6 +6,9 @@
 //! - `sensor_lag` (s): first-order lag on the measured GRF (the load cell),
 //!   backward-Euler discretised: `y += dt / (lag + dt) * (x - y)`.
 //! - `grf_noise` (N, std): seeded white Gaussian noise on the measured GRF, after the lag.
+//! - `loadcell_drift` (N), `loadcell_drift_tau` (s): the load cell's zero moving by
+//!   `loadcell_drift (1 - exp(-t / loadcell_drift_tau))`, `t` the time since the sensors were
+//!   built (counted in GRF readings, one per control period), added after the lag.
 //!
 //! [`Sensors::measure`] does no allocation and no I/O.
 
@@ -37,6 +40,9 @@ pub struct Sensors {
     grf_noise: f64,
     lag_alpha: f64,
     grf_filtered: Option<f64>,
+    zero_drift: f64,
+    zero_decay: f64,
+    zero_left: f64,
     rng: Rng,
 }
 
@@ -72,6 +78,13 @@ impl Sensors {
             grf_noise: effects.grf_noise,
             lag_alpha: dt / (effects.sensor_lag + dt),
             grf_filtered: None,
+            zero_drift: effects.loadcell_drift,
+            zero_decay: if effects.loadcell_drift_tau > 0.0 {
+                (-dt / effects.loadcell_drift_tau).exp()
+            } else {
+                0.0
+            },
+            zero_left: 1.0,
             rng: Rng::new(seed),
         })
     }
@@ -112,6 +125,14 @@ impl Sensors {
             Some(y) => y + self.lag_alpha * (grf_true - y),
         };
         self.grf_filtered = Some(y);
+        // exp(-t / tau) at this reading's time (the first reading at t = 0).
+        let y = if self.zero_drift != 0.0 {
+            let z = self.zero_drift * (1.0 - self.zero_left);
+            self.zero_left *= self.zero_decay;
+            y + z
+        } else {
+            y
+        };
         if self.grf_noise > 0.0 {
             y + self.grf_noise * self.rng.normal()
         } else {
@@ -180,6 +201,24 @@ mod tests {
         let expected = 10.0 * (1.0 - (1.0f64 - 1.0 / 11.0).powi(10));
         assert!((y - expected).abs() < 1e-9, "{y} vs {expected}");
         assert!(y > 5.5 && y < 6.8, "{y}");
+    }
+
+    #[test]
+    fn the_zero_drifts_with_time_at_every_load() {
+        let e = Effects {
+            loadcell_drift: -2.0,
+            loadcell_drift_tau: 0.1,
+            ..Effects::default()
+        };
+        let mut s = Sensors::new(&e, 0.001, 1).unwrap();
+        let r: Vec<f64> = (0..300)
+            .map(|k| s.grf(if k % 2 == 0 { 0.0 } else { 40.0 }))
+            .collect();
+        assert_eq!(r[0], 0.0);
+        // After one time constant: 1 - 1/e of the drift, whatever the load.
+        let want = -2.0 * (1.0 - (-1.0f64).exp());
+        assert!((r[100] - want).abs() < 1e-9, "{}", r[100]);
+        assert!((r[101] - 40.0 - (-2.0 * (1.0 - (-1.01f64).exp()))).abs() < 1e-9);
     }
 
     #[test]

@@ -99,11 +99,40 @@ def loaded(est: np.ndarray, fit: np.ndarray) -> np.ndarray:
     return ok & (est >= LOADED_FRACTION * med)
 
 
+class JointThermal:
+    """The thermal candidate of a joint log, per joint as the plant carries it
+    (``leg_sim::thermal``): each motor's state ``theta_j`` the first-order state of its own
+    squared logged torque (N^2 m^2), the torque it lost ``kappa theta_j tau_j``, and the force
+    that loss takes off the estimate through the static stance map ``f = -J^-T tau``
+    (``grf_rs.torque_to_grf``): the design column is that map of ``(theta_1 tau_1, theta_2
+    tau_2)``, its coefficient ``-kappa`` (1/(N m)^2) times the line's gain."""
+
+    def __init__(self, robot: object, cols: dict[str, np.ndarray], dt: float, fit: np.ndarray) -> None:
+        self.robot, self.dt = robot, dt
+        self.q1, self.q2 = (np.asarray(cols[k], float) for k in ("q1", "q2"))
+        self.tau = [np.nan_to_num(np.asarray(cols[k], float)) for k in ("tau1", "tau2")]
+        u = self.tau[0] ** 2 + self.tau[1] ** 2
+        self.ref = float(np.median(u[fit])) if fit.any() else 1.0
+        self.ref = self.ref if self.ref > 0 else 1.0
+
+    def columns(self, tau_s: float) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """``(lost_force, state, per_joint_states)``: the force column (N per 1/(N m)^2), the
+        summed state over its fit-part median and each joint's state (N^2 m^2)."""
+        import grf_rs
+
+        th = [first_order(t * t, tau_s, self.dt) for t in self.tau]
+        f = grf_rs.torque_to_grf(self.robot, self.q1, self.q2, th[0] * self.tau[0], th[1] * self.tau[1])
+        return np.asarray(f["fz"], float), (th[0] + th[1]) / self.ref, th
+
+
 class DriftFitter:
-    """Fits the time-varying candidates (module doc) on rows ``fit``, scores on ``held``."""
+    """Fits the time-varying candidates (module doc) on rows ``fit``, scores on ``held``; with
+    ``joint`` (a :class:`JointThermal`) the thermal candidate is the per-joint one."""
 
     def __init__(self, est: np.ndarray, g: np.ndarray, u: np.ndarray, dt: float, fit: np.ndarray,
-                 held: np.ndarray, bootstrap: int = 200, seed: int = 0) -> None:
+                 held: np.ndarray, bootstrap: int = 200, seed: int = 0,
+                 joint: JointThermal | None = None) -> None:
+        self.joint = joint
         self.e, self.g, self.u, self.dt = est, g, u, dt
         self.fitm, self.held = fit, held
         n = len(g)
@@ -127,6 +156,11 @@ class DriftFitter:
         elif name == "load_cell_zero":
             cols.append(-np.expm1(-self.t / tau))
             names.append("zero_offset")
+        elif name == "thermal" and self.joint is not None:
+            # a torque loss and nothing else: no offset term (it would trade against the loss
+            # wherever the load is steady)
+            cols.append(self.joint.columns(tau)[0])
+            names.append("thermal_gain")
         elif name == "thermal":
             th = first_order(self.u, tau, self.dt)
             cols += [th * (e - self.centre), th]
@@ -233,14 +267,45 @@ def physical(params: dict[str, float], tau_s: float) -> dict[str, float | str]:
             if math.isfinite(rel) else "the fit has no gain"}
 
 
+def joint_physical(params: dict[str, float], tau_s: float, scale: float, joint: JointThermal) -> dict:
+    """What a per-joint thermal fit (:class:`JointThermal`) means: the torque-per-amp fall per
+    N^2 m^2 of state ``kappa = -thermal_gain / (gain * scale)`` (``scale`` the static torque
+    scale the estimate already carries; the effect ``thermal_gain`` of the robot file), the
+    robot's true static torque scale ``gain * scale``, and each motor's settled fall and
+    winding temperature rise at the end of the fit part's heating."""
+    a, k = params.get("gain", 0.0), params.get("thermal_gain", 0.0)
+    kappa = -k / (a * scale) if a and scale else float("nan")
+    _, _, th = joint.columns(tau_s)
+    falls = [float(kappa * np.median(t[-max(1, int(round(10.0 / joint.dt))):])) for t in th]
+    rises = [fall / COPPER_PER_K for fall in falls]
+    return {"thermal_gain_per_nm2": kappa, "time_constant_s": tau_s, "torque_scale": a * scale,
+            "torque_fall_at_end": {"hip": falls[0], "knee": falls[1]},
+            "winding_rise_k_at_end": {"hip": rises[0], "knee": rises[1]},
+            "robot_effects": {"thermal_tau": tau_s, "thermal_gain": max(kappa, 0.0),
+                              "torque_scale": a * scale},
+            "meaning": (f"warm windings: {kappa:.3g} of the torque per amp lost per N^2 m^2 of each motor's "
+                        f"squared-torque state, settling with a {tau_s:.1f} s time constant; at the log's end the "
+                        f"hip gives {100 * falls[0]:.1f} % and the knee {100 * falls[1]:.1f} % less torque than "
+                        f"the reading assumes ({rises[0]:.0f} K and {rises[1]:.0f} K by copper's "
+                        f"{COPPER_PER_K}/K)") if math.isfinite(kappa) else "the fit has no gain"}
+
+
 def analyse(cols: dict[str, np.ndarray], est: np.ndarray, g: np.ndarray, dt: float,
-            fit: np.ndarray, held: np.ndarray, bootstrap: int = 200) -> dict:
+            fit: np.ndarray, held: np.ndarray, bootstrap: int = 200, robot: object | None = None,
+            scale: float = 1.0) -> dict:
     """Fit every candidate, choose (module doc), and report; ``fit`` / ``held`` are row masks
-    (held-out rows later in time than the fit rows). Returns a JSON-ready dict with the
-    predictions ``before`` and ``after`` (arrays, for the plot; dropped by the caller)."""
+    (held-out rows later in time than the fit rows). With ``robot`` (a ``grf_rs.Robot``) and
+    joint columns, the thermal candidate is per joint (:class:`JointThermal`; ``scale`` the
+    static torque scale already in ``est``) and reported in the robot file's units. Returns a
+    JSON-ready dict with the predictions ``before`` and ``after`` (arrays, for the plot;
+    dropped by the caller)."""
     fit, held = loaded(est, fit) & fit, loaded(est, fit) & held
     u, driver = heating(cols, est, fit)
-    f = DriftFitter(est, g, u, dt, fit, held, bootstrap)
+    joint = (JointThermal(robot, cols, dt, fit)
+             if robot is not None and all(k in cols for k in ("q1", "q2", "tau1", "tau2")) else None)
+    if joint is not None:
+        driver = "each_joint_torque_squared"
+    f = DriftFitter(est, g, u, dt, fit, held, bootstrap, joint=joint)
     fits = {name: f.fit(name) for name in CANDIDATES}
     base = fits["none"]
     out_c = {}
@@ -257,6 +322,9 @@ def analyse(cols: dict[str, np.ndarray], est: np.ndarray, g: np.ndarray, dt: flo
     th = fits["thermal"]
     k, ks = th.params["thermal_gain"], th.sigma.get("thermal_gain", float("nan"))
     load_dependent = bool(math.isfinite(ks) and ks > 0 and abs(k) >= MIN_T * ks)
+    if joint is not None:
+        # a warm winding gives less torque, never more: a gain of the other sign is no thermal drift
+        load_dependent = load_dependent and k < 0
     thermal_ok = named("thermal") and load_dependent and th.heldout_mse <= fits["load_cell_zero"].heldout_mse
     zero_ok = named("load_cell_zero")
     if thermal_ok:
@@ -284,7 +352,14 @@ def analyse(cols: dict[str, np.ndarray], est: np.ndarray, g: np.ndarray, dt: flo
         "fit_s": [float(f.t[fit][0]), float(f.t[fit][-1])] if fit.any() else None,
         "heldout_s": [float(f.t[held][0]), float(f.t[held][-1])] if held.any() else None,
     }
-    if effect == "thermal":
+    if effect == "load_cell_zero" and joint is not None:
+        # the robot file's sensing effect (leg_sim::sensors): the zero reached, its time constant
+        result["robot_effects"] = {"loadcell_drift": chosen.params["zero_offset"],
+                                   "loadcell_drift_tau": chosen.params["zero_tau_s"]}
+    if effect == "thermal" and joint is not None:
+        result["physical"] = joint_physical(chosen.params, chosen.params["tau_s"], scale, joint)
+        result["robot_effects"] = result["physical"]["robot_effects"]
+    elif effect == "thermal":
         result["physical"] = physical(chosen.params, chosen.params["tau_s"])
     result["verdict"] = verdict(result, load_dependent)
     result["before"], result["after"] = base.pred, chosen.pred
@@ -302,7 +377,12 @@ def verdict(r: dict, load_dependent: bool) -> str:
                 f"{th['ci95'][1]:.3g} N^2), the linear-in-time null {nl:.3f} N"
                 + ("" if load_dependent else "; no load-dependent (gain) term"))
     p, s = r["params"], r["uncertainty"]
-    if r["effect"] == "thermal":
+    if r["effect"] == "thermal" and "thermal_gain_per_nm2" in r["physical"]:
+        ph = r["physical"]
+        head = (f"thermal torque-constant drift driven by {r['driver']}: tau {p['tau_s']:.1f} "
+                f"+- {s['tau_s']:.2g} s, thermal_gain {ph['thermal_gain_per_nm2']:.4g} per N^2 m^2 "
+                f"(+- {s['thermal_gain'] / max(abs(p['gain']), 1e-12):.2g}); {ph['meaning']}")
+    elif r["effect"] == "thermal":
         ph = r["physical"]
         head = (f"thermal torque-constant drift driven by {r['driver']}: tau {p['tau_s']:.1f} "
                 f"+- {s['tau_s']:.2g} s, gain {p['thermal_gain']:.4g} +- {s['thermal_gain']:.2g} "
@@ -437,13 +517,14 @@ def plot(out: Path, dt: float, g: np.ndarray, before: np.ndarray, after: np.ndar
 
 
 def section(cols: dict[str, np.ndarray], est: np.ndarray, g: np.ndarray, dt: float, fit: np.ndarray,
-            held: np.ndarray, out: Path, bootstrap: int = 200, bridge: bool = False) -> dict:
+            held: np.ndarray, out: Path, bootstrap: int = 200, bridge: bool = False,
+            robot: object | None = None, scale: float = 1.0) -> dict:
     """:func:`analyse` plus its plot, as the report's ``drift`` section (no arrays). With
     ``bridge`` (two-column logs), also :func:`through_bridge`, which then decides: the effect
     is the best-scoring drift that lowers the bridge's held-out MSE by at least
     :data:`MIN_GAIN` with a 95 % interval above 0 (thermal over the offset-only zero drift
     only when its load-dependent term scores better)."""
-    r = analyse(cols, est, g, dt, fit, held, bootstrap)
+    r = analyse(cols, est, g, dt, fit, held, bootstrap, robot=robot, scale=scale)
     before, after = r.pop("before"), r.pop("after")
     if bridge:
         b = through_bridge(cols, g, dt, fit, held)

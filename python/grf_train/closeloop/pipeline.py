@@ -364,6 +364,15 @@ def run_joint(cols: dict[str, np.ndarray] | list[dict[str, np.ndarray]], dt: flo
     # --- update ------------------------------------------------------------------------------------
     identified = {e["name"]: e["params"][e["name"]] for e in effects if e["role"] in ("identified", "confounded")}
     new_effects = robot_effects(p.effects, identified, dt)
+    from grf_train.closeloop import drift as slow_drift  # time-varying effects over a log
+
+    drift_report = (slow_drift.section(logs[k0], fj, grf, dt, fitm, held, out, opts.bootstrap, robot=p.rs(),
+                                       scale=new_effects.get("torque_scale", 1.0))
+                    if held.any() else None)
+    if drift_report is not None and drift_report.get("robot_effects"):
+        # a thermal or load-cell zero drift joins the robot file (for the thermal one, the static
+        # torque scale the drift's mean had pulled down is replaced by the one its fit leaves)
+        new_effects.update(drift_report["robot_effects"])
     robot_path = out / "robot.toml"
     p_new = write_robot(p, new_effects, robot_path)
     estimators = {}
@@ -402,10 +411,6 @@ def run_joint(cols: dict[str, np.ndarray] | list[dict[str, np.ndarray]], dt: flo
 
     # --- plots -----------------------------------------------------------------------------------
     figs = plots.joint_plots(out, dt, held, grf, bj, bm, fj, fm, dec) if held.any() else []
-    from grf_train.closeloop import drift as slow_drift  # time-varying effects over a log
-
-    drift_report = (slow_drift.section(logs[k0], fj, grf, dt, fitm, held, out, opts.bootstrap)
-                    if held.any() else None)
     if drift_report is not None and drift_report.get("plot"):
         figs.append(drift_report["plot"])
 

@@ -13,25 +13,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import grf_rs
 import tomllib
 
 GRAVITY = 9.81
 
-# The vocabulary of effects of the robot file (leg_model::effects::EFFECT_NAMES) and defaults.
-EFFECT_DEFAULTS: dict[str, float] = {
-    "hip_coulomb": 0.0,
-    "knee_coulomb": 0.0,
-    "hip_viscous": 0.0,
-    "knee_viscous": 0.0,
-    "guide_friction": 0.0,
-    "state_delay": 0.0,
-    "torque_scale": 1.0,
-    "extra_base_mass": 0.0,
-    "sensor_lag": 0.0,
-    "encoder_noise": 0.0,
-    "grf_noise": 0.0,
-    "knee_backlash": 0.0,
-}
+# The vocabulary of effects of the robot file and their defaults, from its one home
+# (leg_model::effects, through grf_rs).
+EFFECT_DEFAULTS: dict[str, float] = grf_rs.effect_defaults()
 
 
 @dataclass
