@@ -94,3 +94,42 @@ def test_section_writes_the_residual_time_plot_and_markdown(tmp_path: Path) -> N
               "rmse_before": 1.0, "rmse_after": 1.0, "r2_before": 0.0, "r2_after": 0.0,
               "unexplained": "", "drift": d, "timing": {}}
     assert "Drift over time" in markdown(report)
+
+
+FRICTION = 1.0  # N: the static-friction offset of belt_log
+
+
+def belt_log(seconds: float = 60.0, relax: float = 0.0, tau_b: float = 30.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(estimate, load cell)``: squats with rests, the estimate carrying a static-friction
+    offset of the sign of the last motion (:data:`FRICTION` in force) that falls by ``relax`` of itself as the belt's
+    tension relaxes, ``1 - exp(-t / tau_b)``."""
+    from grf_train.closeloop.signal_level import direction_state
+
+    rng = np.random.default_rng(seed)
+    x = stage1_like(seconds, seed)
+    x = np.where(x > 0, x, 45.0)  # stance throughout
+    g = 0.4 * x + 20.0
+    t = np.arange(len(x)) * DT
+    kept = 1.0 - relax * -np.expm1(-t / tau_b)
+    d = direction_state(x, DT, 0.1, 10.0)
+    # the direction state as close-loop sees it, on the estimate that carries the offset
+    d = direction_state(x + FRICTION * d * kept / 0.4, DT, 0.1, 10.0)
+    est = x + FRICTION * d * kept / 0.4 + rng.normal(0, 0.1, len(x))
+    return est, g + rng.normal(0, 0.2, len(x))
+
+
+def test_belt_relaxation_is_fitted_with_its_time_constant_and_friction_change() -> None:
+    est, g = belt_log(relax=0.5, tau_b=20.0)
+    n = len(g)
+    fit = np.arange(n) < int(0.7 * n)
+    inner_fit, inner_val = fit & (np.arange(n) < int(0.5 * n)), fit & (np.arange(n) >= int(0.5 * n))
+    m = slow.mechanical(est, g, DT, fit, inner_fit, inner_val, steps=60)
+    terms, pred, key, inner = m["belt_relaxation"]
+    assert key == "tau_b_s" and terms["tau"] in (10.0, 30.0)
+    # the friction offset in force: -FRICTION (the estimate says more than the load cell in the
+    # direction of the last motion), half of it relaxing away; the direction state close-loop
+    # computes from the estimate misses some of the flips, which shrinks both terms a little
+    assert -1.25 * FRICTION < terms["params"]["friction"] < -0.7 * FRICTION
+    assert 0.2 * FRICTION < terms["params"]["friction_change"] < 0.8 * FRICTION
+    assert terms["sigma"]["friction_change"] < 0.15 * FRICTION
+    assert set(m) == set(slow.MECHANICAL)

@@ -174,3 +174,30 @@ fn a_hip_height_file_runs_in_stance() {
     let mean = running.iter().map(|r| r.grf).sum::<f64>() / running.len() as f64;
     assert!(mean > 20.0, "standing: mean grf {mean}");
 }
+
+#[test]
+fn on_the_robot_config_the_file_is_checked_before_the_bus_is_opened() {
+    let dir = scratch();
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/config/robot.example.toml");
+    let run = |text: &str| {
+        let file = dir.path().join("sweep.toml");
+        std::fs::write(&file, text).expect("write");
+        bin()
+            .args(["run", "--config", config, "--lifted", "--duration", "4"])
+            .arg("--trajectory")
+            .arg(&file)
+            .output()
+            .expect("runs")
+    };
+    // Outside the knee's range: refused naming it, before anything talks to hardware.
+    let out = run(&SWEEP.replace("amplitude = 0.17", "amplitude = 2.5"));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(e.contains("knee") && e.contains("joint limits"), "{e}");
+    assert!(!e.contains("CAN interface"), "{e}");
+    // A good file passes the check; the run then stops at the bus (no robot here).
+    let out = run(SWEEP);
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(e.contains("CAN interface"), "{e}");
+}

@@ -46,6 +46,8 @@ from scipy.signal import lfilter
 from grf_train.drift import COPPER_PER_K
 
 CANDIDATES = ("none", "linear_time", "load_cell_zero", "thermal")
+#: The mechanical candidates of the bridge check (:func:`mechanical`).
+MECHANICAL = ("belt_relaxation", "grease_warming")
 #: Time-constant grid of the profile (s), refined by a bounded scalar search around its best.
 TAUS_S = (2.0, 5.0, 10.0, 20.0, 30.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 3000.0)
 MIN_GAIN = 0.02  # relative held-out MSE reduction a drift must give to be named
@@ -420,6 +422,33 @@ def _line_drift(x: np.ndarray, g: np.ndarray, drv: np.ndarray | None, fit: np.nd
     return a[:, 2:] @ coef[2:], dict(zip(names, map(float, coef), strict=True))
 
 
+def _line_cols(x: np.ndarray, g: np.ndarray, extra: list[np.ndarray], names: list[str], fit: np.ndarray,
+               dt: float, draws: int = 100, seed: int = 0,
+               static: int = 0) -> tuple[np.ndarray, dict[str, float], dict[str, float]]:
+    """The drift part of ``g ~ a x + b + sum_i c_i extra_i`` fitted on ``fit``, for every row
+    (N; the terms after the first ``static`` extra ones, which are fitted but left to the
+    bridge), the coefficients (``gain``, ``offset``, then ``names``) and their block-bootstrap
+    sigmas (the fit part's :data:`BLOCK_S` blocks drawn with replacement)."""
+    a = np.stack([x, np.ones(len(x)), *extra], axis=1)
+    coef, *_ = np.linalg.lstsq(a[fit], g[fit], rcond=None)
+    allnames = ["gain", "offset", *names]
+    blocks = (np.arange(len(x)) // max(1, int(round(BLOCK_S / dt))))[fit]
+    ub, inv = np.unique(blocks, return_inverse=True)
+    z = np.concatenate([a[fit], g[fit][:, None]], axis=1)
+    grams = np.zeros((len(ub), z.shape[1], z.shape[1]))
+    np.add.at(grams, inv, np.einsum("ni,nj->nij", z, z))
+    rng = np.random.default_rng(seed)
+    k = a.shape[1]
+    th = []
+    for _ in range(draws if len(ub) > 1 else 0):
+        gb = np.tensordot(np.bincount(rng.integers(0, len(ub), len(ub)), minlength=len(ub)).astype(float), grams, 1)
+        th.append(np.linalg.lstsq(gb[:k, :k], gb[:k, k], rcond=None)[0])
+    sig = np.std(th, axis=0) if th else np.full(k, np.nan)
+    k0 = 2 + static
+    return (a[:, k0:] @ coef[k0:], dict(zip(allnames, map(float, coef), strict=True)),
+            dict(zip(allnames, map(float, sig), strict=True)))
+
+
 def block_improvement(g: np.ndarray, before: np.ndarray, after: np.ndarray, held: np.ndarray,
                       dt: float, draws: int = 200, seed: int = 0) -> dict[str, float]:
     """Held-out MSE reduction from ``before`` to ``after`` (N^2) with a 95 % interval from a
@@ -483,9 +512,90 @@ def through_bridge(cols: dict[str, np.ndarray], g: np.ndarray, dt: float, fit: n
                      if name != "none" else {})}
            for name, p in preds.items()}
     out["thermal"]["params"]["tau_s"] = tau
+    inner_all = {"thermal": {f"{k:g}": v for k, v in inner.items()}}
+    # --- the mechanical candidates (module doc of :func:`mechanical`) ---
+    for name, (terms, p, tau_name, inner_m) in mechanical(x, g, dt, fit, inner_fit, inner_val, steps).items():
+        preds[name] = p
+        out[name] = {"heldout_rmse": math.sqrt(mse(p, held)), "params": terms["params"] | {tau_name: terms["tau"]},
+                     "uncertainty": terms["sigma"], "physical": terms["physical"],
+                     "vs_none": block_improvement(g, preds["none"], p, held, dt)}
+        inner_all[name] = inner_m
     return {"driver": driver, "tau_s": tau,
-            "inner_validation_mse": {f"{k:g}": v for k, v in inner.items()},
+            "inner_validation_mse": inner_all["thermal"], "inner_validation_mse_all": inner_all,
             "candidates": out, "steps": steps, "preds": preds}
+
+
+#: Time constants (s) the mechanical candidates choose among on the inner split.
+MECH_TAUS_S = (10.0, 30.0, 100.0, 300.0)
+
+
+def mechanical(x: np.ndarray, g: np.ndarray, dt: float, fit: np.ndarray, inner_fit: np.ndarray,
+               inner_val: np.ndarray, steps: int) -> dict[str, tuple[dict, np.ndarray, str, dict]]:
+    """The next candidates after the thermal one, each a physical model of the knee's belt
+    drive fitted with the bridge as :func:`through_bridge` fits the others:
+
+    - ``belt_relaxation``: the belt's tension relaxing under load (stress relaxation of the
+      tensioned belt, a creep that follows time under tension): ``r(t) = 1 - exp(-t / tau_b)``;
+      the tension sets both the friction the belt puts on the knee (a force offset of the sign
+      of the last motion, ``d(t)``, the direction state held through rests) and its stretch
+      under load (a gain on the force): drift ``r (k (x - c) + h d)``; ``h`` (N) the change of
+      the friction offset, ``k`` the change of the gain, when fully relaxed.
+    - ``grease_warming``: the friction falling as the grease warms: a grease temperature state
+      ``w``, first-order (``tau_g``) in the frictional heating, which is the motion (``|x'|``,
+      the estimate's rate over its fit-part median; nothing while at rest); drift ``w (h d +
+      o)``; ``h`` (N per unit state) the friction offset's change, ``o`` a level change.
+
+    Each time constant is chosen among :data:`MECH_TAUS_S` on the inner split; the linear terms
+    come with block-bootstrap sigmas of the line fit. Returns per candidate ``(terms,
+    prediction, tau key, inner validation MSE per tau)``."""
+    from grf_train.closeloop.bridge import fit_bridge
+    from grf_train.closeloop.signal_level import direction_state
+    from grf_train.closeloop.signals import savgol
+
+    t = np.arange(len(x)) * dt
+    d = direction_state(x, dt, 0.1, 10.0)
+    c = float(np.mean(x[fit]))
+    rate = np.abs(savgol(x, dt, 1, 0.1, 2))
+    ref = float(np.median(rate[fit])) or 1.0
+
+    # the static friction offset ``f d`` sits in the line of both (so that the drift is its
+    # change), and is left to the bridge, which sees it in its window as it does for the others
+    def design(name: str, tau: float) -> tuple[list[np.ndarray], list[str]]:
+        if name == "belt_relaxation":
+            r = -np.expm1(-t / tau)
+            return [d, r * (x - c), r * d], ["friction", "gain_change", "friction_change"]
+        w = first_order(rate / ref, tau, dt)
+        return [d, w * d, w], ["friction", "friction_change", "level_change"]
+
+    def carried(name: str, tau: float, fm: np.ndarray) -> tuple[np.ndarray, dict, dict]:
+        cols, names = design(name, tau)
+        dp, coef, sig = _line_cols(x, g, cols, names, fm, dt, static=1)
+        return fit_bridge(x, g - dp, fm, steps=steps) + dp, coef, sig
+
+    out = {}
+    for name, tau_name in (("belt_relaxation", "tau_b_s"), ("grease_warming", "tau_g_s")):
+        inner = {}
+        for tau in MECH_TAUS_S:
+            p, _, _ = carried(name, tau, inner_fit)
+            inner[f"{tau:g}"] = float(np.mean((g - p)[inner_val] ** 2))
+        tau = float(min(inner, key=inner.__getitem__))
+        p, coef, sig = carried(name, tau, fit)
+        cols, _ = design(name, tau)
+        end = float(np.mean(cols[-1][fit][-max(1, int(round(10.0 / dt))):])) if fit.any() else float("nan")
+        f0, df = coef["friction"], coef["friction_change"]
+        if name == "belt_relaxation":
+            state_end = float(-np.expm1(-t[fit][-1] / tau)) if fit.any() else float("nan")
+            phys = (f"belt tension relaxing with tau {tau:g} s: the friction offset of the last motion's sign, "
+                    f"{f0:+.3g} N on a fresh belt, changes by {df:+.3g} N when fully relaxed and the force's gain by "
+                    f"{coef['gain_change']:+.4g} ({100 * state_end:.0f} % relaxed at the fit part's end)")
+        else:
+            state_end = end
+            phys = (f"grease warming with tau {tau:g} s: the friction offset of the last motion's sign, {f0:+.3g} N "
+                    f"cold, changes by {df:+.3g} N per unit of the motion-heating state ({state_end:.2f} at the fit "
+                    f"part's end), the level by {coef['level_change']:+.3g} N")
+        out[name] = ({"params": coef, "sigma": sig, "tau": tau, "physical": phys, "state_at_fit_end": state_end},
+                     p, tau_name, inner)
+    return out
 
 
 def plot(out: Path, dt: float, g: np.ndarray, before: np.ndarray, after: np.ndarray,
@@ -533,17 +643,20 @@ def section(cols: dict[str, np.ndarray], est: np.ndarray, g: np.ndarray, dt: flo
                                                "heldout_rmse_before", "heldout_rmse_after")}
         r["through_bridge"] = b
         c = b["candidates"]
-        ok = [k for k in ("thermal", "load_cell_zero", "linear_time")
+        physical_names = ("thermal", "load_cell_zero", *MECHANICAL)
+        ok = [k for k in (*physical_names, "linear_time")
               if c[k]["vs_none"]["rel"] >= MIN_GAIN and c[k]["vs_none"]["ci95"][0] > 0]
         effect = min(ok, key=lambda k: c[k]["heldout_rmse"]) if ok else "none"
         if effect == "linear_time":  # the null model: name the physical one it does not beat
-            phys = [k for k in ("thermal", "load_cell_zero") if k in ok]
+            phys = [k for k in physical_names if k in ok]
             effect = min(phys, key=lambda k: c[k]["heldout_rmse"]) if phys else "linear_time"
         before, after = preds["none"], preds[effect]
         r["effect"] = effect
         r["driver"] = b["driver"] if effect == "thermal" else ("time" if effect != "none" else None)
         r["params"] = c[effect].get("params", {})
-        r["uncertainty"] = {"tau_s": "chosen on an inner split"} if effect == "thermal" else {}
+        r["uncertainty"] = ({"tau_s": "chosen on an inner split"} if effect == "thermal"
+                            else c[effect].get("uncertainty", {}))
+        r["ranking"] = sorted(((k, v["heldout_rmse"]) for k, v in c.items()), key=lambda kv: kv[1])
         r["heldout_rmse_before"] = c["none"]["heldout_rmse"]
         r["heldout_rmse_after"] = c[effect]["heldout_rmse"]
         r["heldout_rmse_null"] = c["linear_time"]["heldout_rmse"]
@@ -578,13 +691,26 @@ def bridge_verdict(r: dict) -> str:
                 f"{p['drift_offset']:.3g} N per unit state; {r['physical']['meaning']}")
     elif r["effect"] == "load_cell_zero":
         head = f"load-cell zero drift: {p['drift_offset']:.3g} N over the fit part's length, the same at every load"
+    elif r["effect"] in MECHANICAL:
+        sg = r.get("uncertainty", {})
+        terms = ", ".join(f"{k} {v:+.4g} +- {sg.get(k, float('nan')):.2g}" for k, v in p.items()
+                          if k not in ("gain", "offset", "friction") and not k.endswith("_s"))
+        head = f"{c[r['effect']]['physical']} ({terms}; carried through the bridge)"
     else:
         head = "a drift linear in time (the null model; no physical candidate beats it)"
     vn = r.get("vs_null")
     null = (f"; against the linear-in-time null ({nl:.3f} N) {vn['mse_reduction']:+.3g} N^2 "
             f"(95 % interval {vn['ci95'][0]:.3g} to {vn['ci95'][1]:.3g})") if vn else ""
+    separable = ""
+    if vn:
+        separable = (" It is separable from the null model on this log (the interval is above 0)."
+                     if vn["ci95"][0] > 0 else
+                     " It is not separable from the null model on this log (the interval includes 0): the data "
+                     "supports a slow drift, not which physical cause it has.")
+    ranking = "; ".join(f"{k} {v:.3f}" for k, v in r.get("ranking", []))
     return (f"{head}. The bridge's held-out RMSE {b:.3f} -> {a:.3f} N (MSE {100 * imp['rel']:.1f} % "
-            f"lower, 95 % interval {imp['ci95'][0]:.3g} to {imp['ci95'][1]:.3g} N^2){null}. "
+            f"lower, 95 % interval {imp['ci95'][0]:.3g} to {imp['ci95'][1]:.3g} N^2){null}.{separable} "
+            f"Held-out RMSE by candidate (N): {ranking}. "
             f"Remains: {a:.3f} N RMSE; the drift explains a share of the bridge's error, not most of it.")
 
 
@@ -611,11 +737,13 @@ def markdown(d: dict) -> list[str]:
         tb = d["through_bridge"]
         lines += ["", "Carried through a bridge (drift fitted with the static line, a bridge on "
                   f"the rest; thermal tau {tb['tau_s']:g} s chosen on an inner split):", "",
-                  "| candidate | bridge held-out RMSE (N) | MSE reduction vs none (N^2, 95 % interval) |",
-                  "| --- | --- | --- |"]
+                  "| candidate | bridge held-out RMSE (N) | MSE reduction vs none (N^2, 95 % interval) | parameters |",
+                  "| --- | --- | --- | --- |"]
         for name, c in tb["candidates"].items():
             imp = c.get("vs_none")
             iv = "-" if not imp else f"{imp['mse_reduction']:.3g} ({imp['ci95'][0]:.3g} to {imp['ci95'][1]:.3g})"
-            lines.append(f"| {name} | {c['heldout_rmse']:.3f} | {iv} |")
+            sg = c.get("uncertainty") or {}
+            ps = ", ".join(f"{k}={v:.4g}" + (f"+-{sg[k]:.2g}" if k in sg else "") for k, v in c["params"].items())
+            lines.append(f"| {name} | {c['heldout_rmse']:.3f} | {iv} | {ps} |")
     lines += ["", f"![drift residual]({d['plot']})", ""]
     return lines

@@ -166,6 +166,31 @@ def _resim(att: Attributor, k: int, dt: float, p: object, p_new: object) -> dict
             "r2_before": r2(y, yb), "r2_after": r2(y, ya)}
 
 
+def _resim_lifted(att: Attributor, k: int, dt: float, p: object, p_new: object) -> dict:
+    """Re-simulate the held-out part of lifted log ``k`` (rows off the ground) with the current
+    and the updated model on the lifted leg; score each joint's torque (the torque views) after
+    a 0.5 s start-up."""
+    from grf_train.closeloop.update import resimulate_lifted
+
+    pt = att.parts[k]
+    a, skip = pt.split_index, int(round(0.5 / dt))
+    seg = {c: v[a:] for c, v in pt.cols.items()}
+    if len(seg["tau1"]) < 2 * skip:
+        return {"samples": 0}
+    sims = {"before": resimulate_lifted(p, seg, dt), "after": resimulate_lifted(p_new, seg, dt)}
+    views = {}
+    for j, vn in enumerate(("hip_torque", "knee_torque")):
+        m = pt.tmask[j][a:].copy()
+        m[:skip] = False
+        y = seg[f"tau{j + 1}"][m]
+        if len(y) < 10:
+            continue
+        yb, ya = sims["before"][f"tau{j + 1}"][m], sims["after"][f"tau{j + 1}"][m]
+        views[vn] = {"samples": int(len(y)), "rmse_before": rmse(y - yb), "rmse_after": rmse(y - ya),
+                     "r2_before": r2(y, yb), "r2_after": r2(y, ya), "unit": "N m"}
+    return {"samples": max((v["samples"] for v in views.values()), default=0), "views": views}
+
+
 def _view_table(att: Attributor, base: Fit, final: Fit, dt: float) -> list[dict]:
     """Per log: its split and, per view with rows, the residual statistics before and after."""
     out = []
@@ -383,8 +408,25 @@ def run_joint(cols: dict[str, np.ndarray] | list[dict[str, np.ndarray]], dt: flo
                                "r2_before": views[vn]["before"]["r2"], "r2_after": views[vn]["after"]["r2"]}
     resim = None
     t1 = time.perf_counter()
-    if opts.resim and att.parts[k0].stance.any():
-        resim = _resim(att, k0, dt, p, p_new)
+    if opts.resim:
+        # per log and per view: stance logs by their GRF, lifted logs by each joint's torque
+        per_log_resim: dict[int, dict] = {}
+        for k, pt in enumerate(att.parts):
+            if pt.stance.any():
+                r = _resim(att, k, dt, p, p_new)
+                if r.get("samples"):
+                    keys = ("samples", "rmse_before", "rmse_after", "r2_before", "r2_after")
+                    r["views"] = {"grf": {key: r[key] for key in keys} | {"unit": "N"}}
+            elif pt.tmask.any():
+                r = _resim_lifted(att, k, dt, p, p_new)
+            else:
+                continue
+            per_log_resim[k] = {"name": pt.name, **r}
+        # the top level: the first stance log's GRF, as for one log
+        resim = {key: v for key, v in per_log_resim.get(k0, {"samples": 0}).items() if key not in ("name", "views")}
+        if not att.parts[k0].stance.any():
+            resim = {"samples": 0}
+        resim["logs"] = list(per_log_resim.values())
         resim["seconds"] = time.perf_counter() - t1
         if resim.get("samples"):
             estimators["model_resimulated"] = {k: resim[k] for k in ("rmse_before", "rmse_after", "r2_before", "r2_after")}

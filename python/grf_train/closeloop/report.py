@@ -78,7 +78,17 @@ def markdown(r: dict) -> str:
     if r.get("timing_alignment"):
         al = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in r["timing_alignment"].items())
         lines += [f"Timing alignment (at the log's resolution, not an effect; in the after model): {al}.", ""]
-    lines += ["## Before / after", "", table(r), "", "## Unexplained", "", r["unexplained"], ""]
+    lines += ["## Before / after", "", table(r), ""]
+    resim_logs = (r.get("resim") or {}).get("logs") or []
+    if resim_logs:
+        lines += ["Resimulated (the logged motion in the simulator, current and updated model; held-out part):", "",
+                  "| log | view | samples | RMSE before | RMSE after | unit |", "| --- | --- | --- | --- | --- | --- |"]
+        for lg in resim_logs:
+            for vn, v in (lg.get("views") or {}).items():
+                lines.append(f"| {lg['name']} | {vn} | {v['samples']} | {_f(v['rmse_before'])} | {_f(v['rmse_after'])} | "
+                             f"{v.get('unit', '')} |")
+        lines.append("")
+    lines += ["## Unexplained", "", r["unexplained"], ""]
     if r.get("candidates"):
         lines += ["## Candidates (fit on the fit part, scored on the held-out part)", "",
                   "| candidate | parameters | held-out RMSE (N) | gain (N) | gain joint / momentum (rel.) | physical |",

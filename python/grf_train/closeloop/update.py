@@ -77,3 +77,35 @@ def resimulate(p: RobotParams, cols: dict[str, np.ndarray], dt: float, start: in
     h = np.clip(hip_reference(p, cols, dt)[start:], lo + 1e-6, hi - 1e-6)
     cols_out = grf_rs.simulate_reference(rs, h, None, seed, effects={"encoder_noise": 0.0, "grf_noise": 0.0})
     return {k: np.asarray(v, float) for k, v in cols_out.items()}
+
+
+def joint_reference(p: RobotParams, cols: dict[str, np.ndarray], dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The joint references ``(q1d, q2d)`` (rad) a log followed: its ``q1_d``, ``q2_d`` columns
+    (driver logs), else recovered from the joint PD law per joint, ``kd dqd/dt + kp qd = tau +
+    kp q + kd dq`` (a stable first-order ODE in ``qd``, as :func:`hip_reference` does for the
+    hip)."""
+    if "q1_d" in cols and "q2_d" in cols:
+        return np.asarray(cols["q1_d"], float), np.asarray(cols["q2_d"], float)
+    out = []
+    for j in ("1", "2"):
+        u = np.nan_to_num(cols["tau" + j] + p.kp * cols["q" + j] + p.kd * cols["dq" + j])
+        qd = np.empty_like(u)
+        qd[0] = cols["q" + j][0]
+        a = dt / p.kd
+        for i in range(len(u) - 1):
+            qd[i + 1] = qd[i] + a * (u[i] - p.kp * qd[i])
+        out.append(qd)
+    return out[0], out[1]
+
+
+def resimulate_lifted(p: RobotParams, cols: dict[str, np.ndarray], dt: float, seed: int = 0) -> dict[str, np.ndarray]:
+    """Re-simulate a lifted log's motion (:func:`joint_reference`, clipped to the joint limits)
+    with robot ``p`` (its effects on, sensing noise off) on the lifted leg
+    (``grf_rs.simulate_lifted``: the same PD, plant and sensors, carriage held)."""
+    import grf_rs
+
+    q1d, q2d = joint_reference(p, cols, dt)
+    (l1, u1), (l2, u2) = p.hip_limits, p.knee_limits
+    q1d, q2d = np.clip(q1d, l1 + 1e-6, u1 - 1e-6), np.clip(q2d, l2 + 1e-6, u2 - 1e-6)
+    out = grf_rs.simulate_lifted(p.rs(), q1d, q2d, seed=seed, effects={"encoder_noise": 0.0, "grf_noise": 0.0})
+    return {k: np.asarray(v, float) for k, v in out.items()}
