@@ -135,7 +135,8 @@ def propose(out: Path, p: RobotParams, robot: str, confounded: list[dict], timin
             measured: list[str]) -> list[dict]:
     """Write the separating experiments' trajectory files into ``out`` and return the proposals
     (``for``, ``why``, ``trajectory``, ``record``: the command that records it in simulation,
-    ``robot``: the driver command on the robot, ``then``: the close-loop run that uses it)."""
+    ``record_driver``: the same through the driver's loop against the simulator, ``robot``: the
+    driver command on the robot, ``then``: the close-loop run that uses it)."""
     proposals = []
     joint_sets = [c for c in confounded if any(e in JOINT_EFFECTS for e in c["effects"])]
     logs = " ".join(f"--measured {m}" for m in measured)
@@ -151,6 +152,8 @@ def propose(out: Path, p: RobotParams, robot: str, confounded: list[dict], timin
             "trajectory": str(path),
             "record": f"grf-train simulate --lifted --trajectory-file {path} --samples {int(LIFTED_DURATION_S * 1000)} "
                       f"--robot {robot} --out lifted.csv",
+            "record_driver": f"leg-driver run --sim --fast --lifted --trajectory {path} --duration {LIFTED_DURATION_S:g} "
+                             "--log lifted.mcap && leg-driver export lifted.mcap --csv lifted.csv",
             "robot": f"leg-driver run --config CONFIG --lifted --trajectory {path} --duration {LIFTED_DURATION_S:g} "
                      "--log lifted.mcap  (robot hoisted, the carriage on its stop)",
             "then": f"grf-train close-loop {logs} --measured lifted.csv --robot {robot} --out DIR",
@@ -167,6 +170,8 @@ def propose(out: Path, p: RobotParams, robot: str, confounded: list[dict], timin
                    "faster moves raise that above the noise",
             "trajectory": str(path),
             "record": f"grf-train simulate --trajectory-file {path} --samples 30000 --robot {robot} --out fast.csv",
+            "record_driver": f"leg-driver run --sim --fast --trajectory {path} --duration 30 --log fast.mcap "
+                             "&& leg-driver export fast.mcap --csv fast.csv",
             "robot": f"leg-driver run --config CONFIG --trajectory {path} --duration 30 --log fast.mcap",
             "then": f"grf-train close-loop {logs} --measured fast.csv --robot {robot} --out DIR",
         })
