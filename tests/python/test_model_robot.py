@@ -146,3 +146,14 @@ def test_to_dict_is_the_toml_tree_and_close_loop_reads_it(spec: str) -> None:
     assert p.knee_armature == tree["knee"]["rotor_inertia"] * tree["knee"]["gear_ratio"] ** 2
     assert p.foot_friction == tree["foot_friction"] and p.effects == tree["effects"]
     assert p.rs() is not None and p.rs().to_toml() == robot.to_toml()
+
+
+def test_close_loop_candidates_are_named_in_the_one_effect_vocabulary() -> None:
+    # The effect vocabulary lives in leg_model::effects; close-loop's candidates use its names
+    # (grf_offset, a measurement offset, is the one candidate the robot file has no field for).
+    import grf_rs
+    from grf_train.closeloop.attribution import EXTRA_EFFECTS, VOCABULARY
+
+    known = set(grf_rs.effect_defaults())
+    assert set(VOCABULARY) - set(EXTRA_EFFECTS) <= known, set(VOCABULARY) - known
+    assert not set(EXTRA_EFFECTS) & known

@@ -126,59 +126,9 @@ pub fn build_trajectory(cfg: &Config, kind: TrajectoryKind, duration: f64) -> Tr
         },
         TrajectoryKind::Hold => Trajectory::Hold { h: h0, duration },
         TrajectoryKind::Cubic => {
-            let h1 = t.h1.get();
-            let mv = t.move_time.get().max(0.05);
-            let hold = 0.5;
-            let n = ((duration / (mv + hold)).ceil() as usize).max(1);
-            Trajectory::Sequence(
-                (0..n)
-                    .map(|i| {
-                        let (from, to) = if i % 2 == 0 { (h0, h1) } else { (h1, h0) };
-                        Trajectory::Cubic {
-                            from,
-                            to,
-                            move_time: mv,
-                            hold,
-                        }
-                    })
-                    .collect(),
-            )
+            trajectory::shuttle(h0, t.h1.get(), t.move_time.get().max(0.05), 0.5, duration)
         }
-        TrajectoryKind::SineGrid => {
-            let amax = t.amplitude.get();
-            let mut parts = Vec::new();
-            let mut total = 0.0;
-            let mut top = h0 + amax / 3.0;
-            'outer: loop {
-                for a in [amax / 3.0, 2.0 * amax / 3.0, amax] {
-                    for f in [0.5, 1.0, 2.0] {
-                        // rest to rest onto this sine's top (a 1 s hold when it is already
-                        // there), then two whole periods from rest, ending at the top
-                        let d = 2.0 / f;
-                        let link = Trajectory::Cubic {
-                            from: top,
-                            to: h0 + a,
-                            move_time: 0.5,
-                            hold: 0.5,
-                        };
-                        total += link.duration() + d;
-                        parts.push(link);
-                        parts.push(Trajectory::Sine {
-                            h0,
-                            amplitude: a,
-                            frequency: f,
-                            phase: trajectory::REST_START,
-                            duration: d,
-                        });
-                        top = h0 + a;
-                        if total >= duration {
-                            break 'outer;
-                        }
-                    }
-                }
-            }
-            Trajectory::Sequence(parts)
-        }
+        TrajectoryKind::SineGrid => trajectory::session_sine_grid(h0, t.amplitude.get(), duration),
     }
 }
 

@@ -459,6 +459,65 @@ fn linspace(lo: f64, hi: f64, n: usize, i: usize) -> f64 {
 /// trajectory generator does (its sinusoids start from the current height at rest).
 pub const REST_START: f64 = std::f64::consts::FRAC_PI_2;
 
+/// Cubic moves back and forth between `h0` and `h1` (m), each `move_time` s rest to rest then a
+/// `hold` s hold, repeated until at least `duration` s: a driver session's step-response motion.
+/// Starts at `h0`.
+pub fn shuttle(h0: f64, h1: f64, move_time: f64, hold: f64, duration: f64) -> Trajectory {
+    let n = ((duration / (move_time + hold)).ceil() as usize).max(1);
+    Trajectory::Sequence(
+        (0..n)
+            .map(|i| {
+                let (from, to) = if i % 2 == 0 { (h0, h1) } else { (h1, h0) };
+                Trajectory::Cubic {
+                    from,
+                    to,
+                    move_time,
+                    hold,
+                }
+            })
+            .collect(),
+    )
+}
+
+/// A driver session's sine grid around `h0` (m): amplitudes `amax/3, 2 amax/3, amax` (m) by
+/// frequencies 0.5, 1 and 2 Hz, cycled until at least `duration` s. Each sine is reached rest to
+/// rest by a 0.5 s cubic move onto its top (plus a 0.5 s hold) and runs two whole periods from
+/// rest ([`REST_START`]), ending at its top; the session starts at `h0 + amax/3`, the first
+/// sine's top (homing goes there). Unlike [`sine_grid`], which makes a dataset's separate runs
+/// over the paper's ranges, this is one continuous motion within one height range.
+pub fn session_sine_grid(h0: f64, amax: f64, duration: f64) -> Trajectory {
+    let mut parts = Vec::new();
+    let mut total = 0.0;
+    let mut top = h0 + amax / 3.0;
+    'outer: loop {
+        for a in [amax / 3.0, 2.0 * amax / 3.0, amax] {
+            for f in [0.5, 1.0, 2.0] {
+                let d = 2.0 / f;
+                let link = Trajectory::Cubic {
+                    from: top,
+                    to: h0 + a,
+                    move_time: 0.5,
+                    hold: 0.5,
+                };
+                total += link.duration() + d;
+                parts.push(link);
+                parts.push(Trajectory::Sine {
+                    h0,
+                    amplitude: a,
+                    frequency: f,
+                    phase: REST_START,
+                    duration: d,
+                });
+                top = h0 + a;
+                if total >= duration {
+                    break 'outer;
+                }
+            }
+        }
+    }
+    Trajectory::Sequence(parts)
+}
+
 /// A generated sinusoid run: a settle hold at its first height, then the sinusoid from rest.
 fn sine_run(h0: f64, amplitude: f64, frequency: f64, duration: f64, settle: f64) -> Trajectory {
     Trajectory::Sine {
@@ -709,6 +768,29 @@ pub fn mix(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn session_motions_are_smooth_and_last_at_least_their_duration() {
+        let (h0, amax) = (0.30, 0.06);
+        let grid = session_sine_grid(h0, amax, 20.0);
+        let shuttle = shuttle(h0, 0.36, 0.4, 0.5, 7.0);
+        for (name, tr) in [("session sine grid", &grid), ("shuttle", &shuttle)] {
+            let (dh, dv) = tr.largest_steps(0.001);
+            // (a sine started at full rate would step by amplitude 2 pi f, ~0.4 m/s here)
+            assert!(dh < 1e-6 && dv < 1e-4, "{name}: steps {dh} m, {dv} m/s");
+        }
+        assert!(grid.duration() >= 20.0 && shuttle.duration() >= 7.0);
+        // The grid starts at its first sine's top (where homing puts the robot) and never
+        // leaves h0 +- amax; the shuttle starts at h0 and reaches h1.
+        assert!((grid.initial_height() - (h0 + amax / 3.0)).abs() < 1e-12);
+        let (lo, hi) = grid.height_bounds();
+        assert!(
+            lo >= h0 - amax - 1e-12 && hi <= h0 + amax + 1e-12,
+            "{lo}..{hi}"
+        );
+        assert!((shuttle.initial_height() - h0).abs() < 1e-12);
+        assert!((shuttle.height_bounds().1 - 0.36).abs() < 1e-12);
+    }
 
     #[test]
     fn grid_skips_unreachable_and_starts_settled() {
