@@ -257,3 +257,46 @@ def test_resume_advice_only_when_a_trial_finished(tmp_path: Path, capsys: pytest
     err = capsys.readouterr().err
     assert "disk full" in err
     assert "stopped: 1 of 2 trials finished" in err and "--resume trains only the other 1" in err
+
+
+def test_table4_paper_protocol_scores_random_collector_rows(tmp_path: Path) -> None:
+    """--protocol paper: validation rows are 10 % of the collector's rows, drawn at random
+    (from every run); the default protocol holds out whole runs and also scores their
+    collector rows."""
+    import numpy as np
+    from grf_train.commands import sweep
+    from test_train_pipeline import synthetic_log
+
+    log = synthetic_log(tmp_path / "sim.csv", runs=4, n=800)
+    p = __import__("argparse").ArgumentParser()
+    sweep.add_arguments(p)
+    runs = sweep.prepare(p.parse_args(["table4", "--data", str(log), "--out", "x"]),
+                         tmp_path)[0]
+    paper_arrays = sweep.prepare(p.parse_args(["table4", "--data", str(log), "--out", "x",
+                                               "--protocol", "paper"]), tmp_path)[0]
+    assert paper_arrays["c_va"].all()  # collector rows only
+    n = len(paper_arrays["y_va"]) + len(paper_arrays["y_tr"])
+    assert len(paper_arrays["y_va"]) == round(0.1 * n)
+    assert n <= len(runs["y_va"]) + len(runs["y_tr"])
+    assert not np.array_equal(runs["x_va"][: len(paper_arrays["x_va"])], paper_arrays["x_va"])
+    rc = cli.main(["sweep", "table4", "--tiny", "--data", str(log), "--workers", "1",
+                   "--protocol", "paper", "--out", str(tmp_path / "paper")])
+    assert rc == 0
+    rows = list(csv.DictReader((tmp_path / "paper" / "table4.csv").open()))
+    assert {r["protocol"] for r in rows} == {"paper"}
+    assert all(r["rmse_collector_n"] == r["rmse_n"] for r in rows)
+    assert rows[0]["paper_rmse_n"] in ("0.0024", "0.0005")
+    with pytest.raises(ValueError, match="--split is table5's"):
+        sweep.grid(p.parse_args(["table4", "--out", "x", "--tiny", "--split", "random"]))
+
+
+def test_table5_random_split_is_its_own_cell(tmp_path: Path) -> None:
+    if not HEAD.is_file():
+        pytest.skip("shared Sim2Real data not present")
+    rc = cli.main(["sweep", "table5", "--tiny", "--workers", "1", "--split", "random",
+                   "--out", str(tmp_path)])
+    assert rc == 0
+    rows = list(csv.DictReader((tmp_path / "table5.csv").open()))
+    assert {r["split"] for r in rows} == {"random"}
+    assert rows[0]["paper_mse"] == "2.1057"
+    assert all(float(r["mse"]) > 0 for r in rows)

@@ -24,14 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
+from grf_train import paper
 from grf_train.data import LOG_COLUMNS, DataError, read_log, run_ids, run_segments
 from grf_train.metrics import scores
 
 NAME = "compare"
 HELP = "Table 6: learned estimators against the SMO and the momentum observer on one log"
 
-# The paper's Table 6 (An & Lee 2023), for reference in the printed table.
-PAPER = {"two_stage": (1.2094, 0.8791), "smo": (8.6625, float("nan"))}
+#: The paper's Table 6 (An & Lee 2023, ``grf_train.paper``), for reference in the printed table.
+PAPER = dict(paper.TABLE6)
 LABELS = {"stage1": "naive stage 1", "two_stage": "two-stage (stage 1 + bridge)",
           "smo": "sliding-mode observer", "momentum": "momentum observer"}
 QUICK_SAMPLES = 120_000
@@ -210,8 +211,9 @@ def table(results: dict[str, dict], log: str, rows: int) -> str:
         n = next(iter(results.values()))["stance"]["n"]
         lines.append(f"stance: {n} rows in contact at least {SETTLE * 1000:.0f} ms after the "
                      "last flight (no landing transient)")
-    lines.append("paper (An & Lee 2023, Table 6, real robot): two-stage RMSE 1.2094 N, "
-                 "R^2 0.8791; SMO RMSE 8.6625 N")
+    (ts_rmse, ts_r2), (smo_rmse, _) = PAPER["two_stage"], PAPER["smo"]
+    lines.append(f"paper (An & Lee 2023, Table 6, real robot): two-stage RMSE {ts_rmse:g} N, "
+                 f"R^2 {ts_r2:g}; SMO RMSE {smo_rmse:g} N")
     return "\n".join(lines)
 
 

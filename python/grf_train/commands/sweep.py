@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from grf_train import paper
 from grf_train.pool import worker_pool
 from grf_train.training import atomic_write_text
 from grf_train.trials import TrialRecord, data_key, spec_key
@@ -49,9 +50,13 @@ HELP = "regenerate the paper's Table 4 (stage-1 architectures) or Table 5 (bridg
 ROOT = Path(__file__).resolve().parents[3]
 SIM2REAL = ROOT.parent / "shared" / "data" / "sim2real" / "sim2real-head.csv"
 
-# Figures the paper states that the issue texts quote (the full tables are not reproduced here).
-PAPER_TABLE4 = {("swish", 9, 32): {"rmse": "0.00004 (validation rows)", "time_us": "661"}}
-PAPER_TABLE5 = {(20, 20): {"mse": "0.9949"}}
+#: The paper's figures per cell (``grf_train.paper``), as text: Table 4 by (activation, layers,
+#: nodes), Table 5 by (count, interval ms).
+PAPER_TABLE4 = {(r.activation, r.layers, r.nodes):
+                {"rmse": r.rmse_text, "time_us": "" if r.time_us is None else paper.printed(r.time_us)}
+                for r in paper.TABLE4}
+PAPER_TABLE5 = {(count, interval): {"mse": paper.printed(mse)}
+                for (interval, count), mse in paper.TABLE5.items()}
 
 TABLE4_GRID = [(a, layers, nodes) for a in ("swish", "softsign") for layers in (3, 9, 27)
                for nodes in (8, 16, 32)]
@@ -87,6 +92,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="table4: only these linear-layer counts, of 3 9 27 (default all)")
     parser.add_argument("--nodes", nargs="+", type=int,
                         help="table4: only these widths, of 8 16 32 (default all)")
+    parser.add_argument("--protocol", choices=["runs", "paper"], default="runs",
+                        help="table4 scoring: runs (held-out runs, all their rows; also scored "
+                        "on their collector rows) or paper (the paper's text: the collector's "
+                        "rows only, 10 %% of them at random for validation)")
+    parser.add_argument("--split", choices=["contiguous", "random"], default="contiguous",
+                        help="table5: contiguous (the last ~22 %% of the rows held out) or "
+                        "random (10 %% of the windows at random, what the paper most likely did)")
     parser.add_argument("--quick", action="store_true", help="short budgets on the full grid")
     parser.add_argument("--tiny", action="store_true",
                         help="two trials with tiny budgets (tests)")
@@ -172,9 +184,13 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         path = table4_model(out, act, layers, nodes)
         weights.save_model(path, stage1=to_format(model), info={"sweep": spec}, force=True)
         est, eng = engine.stage1_rows(path, arrays["x_va"])
-        rmse = float(np.sqrt(np.mean((est - arrays["y_va"]) ** 2)))
+        err = est - arrays["y_va"]
+        rmse = float(np.sqrt(np.mean(err ** 2)))
+        coll = np.asarray(arrays.get("c_va", np.ones(len(err), bool)), bool)
+        rmse_c = float(np.sqrt(np.mean(err[coll] ** 2))) if coll.any() else float("nan")
         ns, how = engine.time_estimate(path)
         return {"activation": act, "layers": layers, "nodes": nodes, "rmse_n": rmse,
+                "rmse_collector_n": rmse_c, "protocol": spec.get("protocol", "runs"),
                 "time_us": ns / 1000.0, "timing": how, "score_engine": eng,
                 "epochs": len(hist.epochs), "train_s": hist.seconds,
                 "wall_s": time.perf_counter() - t0, "model": str(path)}
@@ -183,6 +199,7 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         contiguous_cuts,
         evaluate_windows,
         head_cut,
+        random_split,
         stance_gate,
         train_bridge,
         windows,
@@ -197,16 +214,24 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
                           ensemble=spec.get("ensemble", 1), drift="none")
     _, c2 = contiguous_cuts(x)
     h0 = head_cut(x, recipe.drop_head, c2)  # the oldest rows are left out, as in train-bridge
-    wtr, ttr, _ = windows(x, y, [(h0, c2)], count, interval)
-    wte, tte, _ = windows(x, y, [(c2, len(x))], count, interval)
-    recipe.stance_min = stance_gate(recipe.stance_min, x[h0:c2])
+    if spec.get("split", "contiguous") == "random":
+        # Random rows of all windows after the head cut, 10 % scored (neighbours leak).
+        wall, tall, _ = windows(x, y, [(h0, len(x))], count, interval)
+        i_tr, _, i_te = random_split(len(wall), 0, (1.0 - paper.VALID_FRACTION, 0.0))
+        wtr, ttr, wte, tte = wall[i_tr], tall[i_tr], wall[i_te], tall[i_te]
+        recipe.stance_min = stance_gate(recipe.stance_min, x[h0:])
+    else:
+        wtr, ttr, _ = windows(x, y, [(h0, c2)], count, interval)
+        wte, tte, _ = windows(x, y, [(c2, len(x))], count, interval)
+        recipe.stance_min = stance_gate(recipe.stance_min, x[h0:c2])
     model, _, secs = train_bridge(wtr, ttr, wtr[:0], ttr[:0], recipe)
     s, _ = evaluate_windows(model, wte, tte, recipe.stance_min)
     path = out / f"table5-{count}x{interval}ms.safetensors"
     weights.save_model(path, bridge=to_format(model),
                        bridge_features={"count": count, "interval_ms": interval, "period_ms": 1},
                        info={"sweep": spec}, force=True)
-    return {"count": count, "interval_ms": interval, "mse": s["mse"], "r2": s["r2"],
+    return {"count": count, "interval_ms": interval, "split": spec.get("split", "contiguous"),
+            "mse": s["mse"], "r2": s["r2"],
             "rmse_n": s["rmse"], "n": s["n"], "train_s": secs,
             "wall_s": time.perf_counter() - t0, "model": str(path)}
 
@@ -260,7 +285,8 @@ def read_table4(out: Path) -> tuple[list[dict], str]:
     with path.open(newline="") as f:
         for k, raw in enumerate(csv.DictReader(f), start=2):
             try:
-                rows.append({**raw, **{c: kind(raw[c]) for c, kind in kinds.items()}})
+                extra = {c: float(raw[c]) for c in ("rmse_collector_n",) if raw.get(c)}
+                rows.append({**raw, **{c: kind(raw[c]) for c, kind in kinds.items()}, **extra})
             except (KeyError, TypeError, ValueError) as exc:
                 raise ValueError(f"{path}, row {k}: not a table4 row ({exc})") from exc
     if not rows:
@@ -279,7 +305,9 @@ def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray],
 
         if not args.data:
             raise ValueError("table4 needs --data LOG (e.g. from grf-train simulate)")
-        xs, ys, rs = [], [], []
+        from grf_train.rows import collector_rows
+
+        xs, ys, rs, cs = [], [], [], []
         offset = 0
         for k, p in enumerate(args.data):
             cols = read_log(p)
@@ -291,9 +319,20 @@ def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray],
             xs.append(x)
             ys.append(y)
             rs.append(r)
+            cs.append(collector_rows(cols)[0][rows])
         x, y, r = np.concatenate(xs), np.concatenate(ys), np.concatenate(rs)
-        i_tr, i_va, _ = split(r, 0.1, 0)
-        arrays = {"x_tr": x[i_tr], "y_tr": y[i_tr], "x_va": x[i_va], "y_va": y[i_va]}
+        c = np.concatenate(cs)
+        if args.protocol == "paper":
+            # The paper's protocol as its text reads: the collector's rows only, 10 % of them
+            # at random for validation.
+            keep = np.flatnonzero(c)
+            perm = np.random.default_rng(0).permutation(len(keep))
+            n_va = max(1, int(round(paper.VALID_FRACTION * len(keep))))
+            i_va, i_tr = np.sort(keep[perm[:n_va]]), np.sort(keep[perm[n_va:]])
+        else:
+            i_tr, i_va, _ = split(r, paper.VALID_FRACTION, 0)
+        arrays = {"x_tr": x[i_tr], "y_tr": y[i_tr], "x_va": x[i_va], "y_va": y[i_va],
+                  "c_va": c[i_va]}
     else:
         from grf_train.data import read_sim2real
 
@@ -313,15 +352,20 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         if args.tiny:
             cells = [("swish", 3, 8), ("softsign", 3, 8)]
         cells = _select(cells, args)
+        if args.split != "contiguous":
+            raise ValueError("sweep table4: --split is table5's; table4 takes --protocol")
         return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, "init": args.init,
-                 **b} for a, lay, n in cells]
+                 "protocol": args.protocol, **b} for a, lay, n in cells]
     used = [f for f in ("activations", "layers", "nodes") if getattr(args, f)]
     if used:
         raise ValueError(f"sweep table5: --{used[0]} selects Table 4 cells only")
     cells = TABLE5_GRID
     if args.tiny:
         cells = [(5, 1), (5, 5)]
-    return [{"table": "table5", "count": c, "interval": i, **b} for c, i in cells]
+    if args.protocol != "runs":
+        raise ValueError("sweep table5: --protocol is table4's; table5 takes --split")
+    return [{"table": "table5", "count": c, "interval": i, "split": args.split, **b}
+            for c, i in cells]
 
 
 def _select(cells: list[tuple[str, int, int]],
@@ -416,8 +460,8 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
     """CSV and markdown text of the result rows, with the paper's column."""
     if table == "table4":
         rows = sorted(rows, key=lambda r: (r["activation"], r["layers"], r["nodes"]))
-        fields = ["activation", "layers", "nodes", "rmse_n", "time_us", "timing", "epochs",
-                  "train_s", "paper_rmse_n", "paper_time_us"]
+        fields = ["activation", "layers", "nodes", "rmse_n", "rmse_collector_n", "protocol",
+                  "time_us", "timing", "epochs", "train_s", "paper_rmse_n", "paper_time_us"]
         for r in rows:
             p = PAPER_TABLE4.get((r["activation"], r["layers"], r["nodes"]), {})
             r["paper_rmse_n"] = p.get("rmse", "")
@@ -433,7 +477,8 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
         note = f"\nTime per estimate measured with: {', '.join(timing)}.\n"
     else:
         rows = sorted(rows, key=lambda r: (r["interval_ms"], r["count"]))
-        fields = ["count", "interval_ms", "mse", "r2", "rmse_n", "n", "train_s", "paper_mse"]
+        fields = ["count", "interval_ms", "split", "mse", "r2", "rmse_n", "n", "train_s",
+                  "paper_mse"]
         for r in rows:
             r["paper_mse"] = PAPER_TABLE5.get((r["count"], r["interval_ms"]), {}).get("mse", "")
         head = ("| interval (ms) | count | window (ms) | MSE (N^2) | R^2 | train (s) | "
@@ -454,7 +499,7 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
-    note += "Paper column: only the figures quoted in the project's issue texts.\n"
+    note += "Paper column: the paper's figure for the same cell (grf_train.paper).\n"
     return buf.getvalue(), head + body + note
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from grf_train import weights
+from grf_train import paper, weights
 from grf_train.bridge import (
     STANCE_AUTO_FRACTION,
     BridgeRecipe,
@@ -52,7 +52,7 @@ HELP = "train the Sim2Real bridge on measured data (contiguous and random splits
 #: The paper's Sim2Real figure (20 x 20 ms, split not stated). The issue reads it as an MSE in
 #: N^2; the paper's abstract calls it an RMSE in N ("The root mean squared error (RMSE) is
 #: 0.9949 N"), which is an MSE of 0.990 N^2: within 1 % either way.
-PAPER_MSE = 0.9949
+PAPER_MSE = paper.TABLE5[paper.TABLE5_CHOSEN]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
