@@ -10,6 +10,7 @@ import math
 import shutil
 from pathlib import Path
 
+from grf_train import paper
 from grf_train.chatter import landing_share
 from grf_train.commands.train_bridge import PAPER_MSE
 from grf_train.commands.train_stage1 import HELDOUT_WATCH
@@ -210,16 +211,17 @@ def render(args: argparse.Namespace, s1: dict, evals: dict, br: dict, sweeps: di
                 f"{e.get('bias', float('nan')):+.4f} | {e['n']} | {paper} |")
 
     lines.append(row("held-out runs (validation split)", "all", v,
-                     "0.00004 (its validation rows)"))
+                     f"{paper.printed(paper.table4_cell('swish', 9, 32).rmse)} "
+                     "(its validation rows)"))
     for key, part in (("val_settled_stance", "settled stance"),
                       ("val_flight_landing", "flight/landing"),
                       ("val_collector_rows", "collector rows")):
         if s1.get(key):
             lines.append(row("held-out runs (validation split)", part, s1[key]))
-    paper = {"cubic": "< 0.1", "raisim-valid1": "0.0006 (authors' network)",
+    cited = {"cubic": f"< {paper.CUBIC_RMSE_BOUND:g}", "raisim-valid1": "0.0006 (authors' network)",
              "raisim-valid2": "0.0025 (authors' network)"}
     for name, e in evals.items():
-        lines.append(row(name, "all", e, paper.get(name, "-")))
+        lines.append(row(name, "all", e, cited.get(name, "-")))
         for key, part in (("settled_stance", "settled stance"),
                           ("flight_landing", "flight/landing"),
                           ("collector_rows", "collector rows"),
