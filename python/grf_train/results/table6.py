@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from grf_train import paper
 from grf_train.results.paths import ROOT
@@ -184,7 +185,8 @@ def fit_bridge(model: Path, fits: list[Path], out: Path, budget: Table6Budget) -
                           drop_head=0.0).check()
     recipe.stance_min = stance_gate(recipe.stance_min, x)
     w, t, _ = windows(x, y, segs, recipe.count, recipe.interval_ms)
-    net, _, _ = train_bridge(w, t, w[:0], t[:0], recipe)
+    with tqdm(total=recipe.ensemble, desc="table6 bridge", unit="member") as bar:
+        net, _, _ = train_bridge(w, t, w[:0], t[:0], recipe, progress=bar)
     weights.save_model(out, bridge=to_format(net),
                        bridge_features={"count": recipe.count,
                                         "interval_ms": recipe.interval_ms, "period_ms": 1},
@@ -262,10 +264,8 @@ def _identified(report: Path) -> str:
         r = json.loads(report.read_text())
     except (OSError, json.JSONDecodeError):
         return ""
-    upd = r.get("update") or r.get("accepted") or {}
-    if isinstance(upd, dict):
-        eff = upd.get("effects", upd)
-        if isinstance(eff, dict):
-            return ", ".join(f"`{k}={v:.3g}`" for k, v in eff.items()
-                             if isinstance(v, (int, float)))
-    return ""
+    eff = r.get("updated_effects") or {}
+    if not isinstance(eff, dict):
+        return ""
+    return ", ".join(f"`{k}={v:.3g}`" for k, v in eff.items()
+                     if isinstance(v, (int, float)) and not isinstance(v, bool) and v)
