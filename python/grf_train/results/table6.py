@@ -236,8 +236,7 @@ def step(work: Path, budget: Table6Budget, force: bool) -> tuple[dict, str]:
         (work / "bridge.inputs.json").write_text(json.dumps(inputs) + "\n")
     cl = work / "close-loop"
     cl_argv = ["close-loop", *[a for f in fits for a in ("--measured", str(f))], "--robot",
-               "default", "--out", str(cl), "--bootstrap", "20", "--no-resim", "--quiet",
-               "--json"]
+               "default", "--out", str(cl), "--bootstrap", "20", "--no-resim", "--quiet"]
     reuse_or_run(cl / "robot.toml", {"argv": cl_argv, "logs": inputs["logs"]}, cl_argv, force)
     after = stage1_model(work / "updated", str(cl / "robot.toml"), budget, force,
                          {"robot": digest(cl / "robot.toml")})
