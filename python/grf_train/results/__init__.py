@@ -15,7 +15,10 @@ then writes ``docs/results.md`` with the figures copied to ``docs/results/``:
    and on a random row split (``sweep table5 --split random``); ``table6``: the stand-in
    robot (``grf_train.results.table6``: ``leg-driver run --sim --fast`` logs with undeclared
    effects, stage 1 on the nominal simulator, the bridge, the SMO, the momentum observer and
-   close-the-loop's updated model).
+   close-the-loop's updated model);
+5. the speed figures (``grf_train.results.speed``): the paper-size ``simulate`` acceptance form
+   timed as a whole, ``grf-infer bench`` (paper shapes, the results' models) and torch eager,
+   each with the host's load average.
 
 ``--only table4,table5,table6`` (any of them) runs only those steps and rewrites only their
 sections of the existing document, between their marker comments; every other byte of the file
@@ -45,6 +48,7 @@ from grf_train.results.paper_tables import table4_section, table5_section, table
 from grf_train.results.paths import ROOT, SHARED, SIM2REAL
 from grf_train.results.render import init_table, render
 from grf_train.results.sections import PAPER_SECTIONS, replace_section
+from grf_train.results.speed import speed_section, speed_step
 from grf_train.results.steps import (
     SIM_SEED,
     TEST_ROWS,
@@ -74,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep-profile", choices=["quick", "full"], default="quick",
                    help="Table 4 budget per model (quick: 40 s, full: 240 s)")
     p.add_argument("--skip-sweeps", action="store_true")
+    p.add_argument("--skip-speed", action="store_true", help="leave out the speed figures")
     p.add_argument("--engine", choices=["local", "ray"], default="local")
     p.add_argument("--force", action="store_true",
                    help="redo every step, also those whose outputs exist with the same inputs")
@@ -156,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
                           *resume], args.force)
             sweeps["table4-init"] = init_table(work / "sweeps" / "table4.csv",
                                                vdir / "table4.csv")
+    speed = None if args.skip_speed else speed_step(
+        work / "speed", work / "stage1" / "stage1.safetensors", bdir / "bridge.safetensors",
+        build, args.force)
     doc.parent.mkdir(parents=True, exist_ok=True)
     text = render(args, s1, evals, br, sweeps, figs, (plain, plain_evals), quick)
     text = text.replace("## Sim2Real bridge", static_check(args.robot, sim) + "## Sim2Real bridge", 1)
@@ -164,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
             body += ("\nThe 27-layer cells again with `--init variance`, same data and budget "
                      "(`sweep table4 --init variance --layers 27`):\n\n" + sweeps["table4-init"])
         text = replace_section(text, name, body)
+    if speed is not None:
+        text = text.rstrip("\n") + "\n\n" + speed_section(speed)
     # Paths relative to the repository (the document is read from a clone anywhere).
     text = text.replace(str(ROOT) + "/", "").replace(str(SHARED.resolve()) + "/", "../shared/")
     write_text_atomic(doc, text)
