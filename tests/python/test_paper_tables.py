@@ -140,13 +140,15 @@ def test_table5_section_finds_the_best_cells_and_the_pattern() -> None:
 
 
 def test_table6_section_computes_the_ratio_and_the_verdict() -> None:
-    scores = {"two_stage": {"rmse": 0.5, "r2": 0.95, "n": 1000},
+    scores = {"two_stage": {"rmse": 0.5, "r2": 0.95, "n": 1000,
+                            "stance": {"rmse": 0.25, "r2": 0.99, "n": 900}},
               "smo": {"rmse": 2.0, "r2": 0.2, "n": 1000},
               "momentum": {"rmse": 1.0, "r2": 0.8, "n": 1000},
               "stage1": {"rmse": 3.0, "r2": -0.5, "n": 1000},
               "closeloop": {"rmse": 0.8, "r2": 0.9, "n": 1000}}
     md = table6_section(scores, "cap")
-    assert "| two-stage MLP (stage 1 + bridge) | 1.2094 | 0.8791 | 0.5 | 0.9500 | 1000 |" in md
+    assert ("| two-stage MLP (stage 1 + bridge) | 1.2094 | 0.8791 | 0.5 | 0.9500 | 1000 | "
+            "0.25 | 0.9900 | 900 |") in md
     assert "| sliding-mode observer | 8.6625 |" in md
     assert "ratio 4 against the paper's 8.6625 / 1.2094 = 7.16" in md
     assert "better than the SMO and the momentum observer" in md

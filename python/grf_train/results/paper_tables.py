@@ -231,16 +231,19 @@ def table6_section(scores: dict[str, dict] | None, caption: str) -> str:
     scores = scores or {}
     out = ["## Table 6: estimators on a stand-in physical robot, the paper beside ours", "",
            caption, "",
-           "| estimator | paper RMSE (N) | paper R^2 | ours RMSE (N) | ours R^2 | rows |",
-           "|---|---|---|---|---|---|"]
+           "| estimator | paper RMSE (N) | paper R^2 | ours RMSE (N) | ours R^2 | rows | ours "
+           "RMSE, settled stance (N) | ours R^2, settled stance | rows |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for key, label, pkey in TABLE6_ROWS:
         prm, pr2 = paper.TABLE6[pkey] if pkey else (float("nan"), float("nan"))
         if key == "stage1":
             prm = paper.NAIVE_SIM2REAL_RMSE
         s = scores.get(key, {})
+        st = s.get("stance") or {}
         out.append(f"| {label} | {_ptext(prm)} | {_ptext(pr2)} | "
                    f"{_fmt(_num(s.get('rmse')))} | {_fmt(_num(s.get('r2')), '.4f')} | "
-                   f"{s.get('n', '-')} |")
+                   f"{s.get('n', '-')} | {_fmt(_num(st.get('rmse')))} | "
+                   f"{_fmt(_num(st.get('r2')), '.4f')} | {st.get('n', '-')} |")
     out += ["", *table6_summary(scores), ""]
     return "\n".join(out) + "\n"
 

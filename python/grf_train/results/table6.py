@@ -216,8 +216,16 @@ def score(model: Path, bridge: Path, after: Path | None, rests: list[Path]) -> d
         for k, v in series.items():
             pooled.setdefault(k, []).append(v[mask])
         pooled.setdefault("_measured", []).append(cols["grf"][mask])
+        stance = compare.settled_stance(cols)
+        pooled.setdefault("_stance", []).append(
+            (np.ones(len(mask), bool) if stance is None else stance)[mask])
     measured = np.concatenate(pooled.pop("_measured"))
-    return {k: scores(np.concatenate(v), measured) for k, v in pooled.items()}
+    stance = np.concatenate(pooled.pop("_stance"))
+    out = {}
+    for k, v in pooled.items():
+        est = np.concatenate(v)
+        out[k] = {**scores(est, measured), "stance": scores(est[stance], measured[stance])}
+    return out
 
 
 def step(work: Path, budget: Table6Budget, force: bool) -> tuple[dict, str]:
@@ -248,13 +256,22 @@ def step(work: Path, budget: Table6Budget, force: bool) -> tuple[dict, str]:
                + f"), motions {', '.join(f'`{m}`' for m in MOTIONS)}; each log's first "
                f"{FIT_FRACTION:.0%} trains the bridge against the load-cell column (`grf`) and "
                "feeds close-the-loop, the rest is scored (all rows where every estimator is "
-               f"valid, after {SKIP_S:g} s). Observers on the nominal `default` model. "
+               f"valid, after {SKIP_S:g} s; settled stance: in contact, at least "
+               f"{compare_settle_ms()} ms after the last flight). Observers on the nominal "
+               "`default` model. "
                + budget.caption()
                + (f" Close-the-loop identified: {found}." if found else "")
                + f" The naive row's paper column is the paper's naive Sim2Real figure "
                f"({paper.NAIVE_SIM2REAL_RMSE:g} N, stage 1 alone on its robot); its Table 6 "
                "has no momentum observer.")
     return result, caption
+
+
+def compare_settle_ms() -> str:
+    """The settled-stance rule's wait after a flight, ms (``compare.SETTLE``)."""
+    from grf_train.commands import compare
+
+    return f"{compare.SETTLE * 1000:.0f}"
 
 
 def _identified(report: Path) -> str:
