@@ -147,10 +147,14 @@ def test_table6_section_computes_the_ratio_and_the_verdict() -> None:
               "stage1": {"rmse": 3.0, "r2": -0.5, "n": 1000},
               "closeloop": {"rmse": 0.8, "r2": 0.9, "n": 1000}}
     md = table6_section(scores, "cap")
+    # without the SMO's settled-stance figure, the all-rows ratio alone; with it, both
+    assert "ratio 4 on all rows, against the paper's 8.6625 / 1.2094 = 7.16" in md
+    assert "ratio 4 on all rows, 12 in settled stance" in table6_section(
+        dict(scores, smo={"rmse": 2.0, "r2": 0.2, "n": 1000,
+                          "stance": {"rmse": 3.0, "r2": 0.1, "n": 900}}), "cap")
     assert ("| two-stage MLP (stage 1 + bridge) | 1.2094 | 0.8791 | 0.5 | 0.9500 | 1000 | "
             "0.25 | 0.9900 | 900 |") in md
     assert "| sliding-mode observer | 8.6625 |" in md
-    assert "ratio 4 against the paper's 8.6625 / 1.2094 = 7.16" in md
     assert "better than the SMO and the momentum observer" in md
     assert "close-the-loop's updated robot, without a bridge: 0.8 N" in md
     worse = dict(scores, two_stage={"rmse": 5.0, "r2": 0.0, "n": 10})

@@ -260,9 +260,13 @@ def table6_summary(scores: dict[str, dict]) -> list[str]:
         return ["- Not run."]
     better = [n for n, v in (("the SMO", smo), ("the momentum observer", mom))
               if math.isfinite(v) and ts < v]
-    lines = [f"- SMO / two-stage RMSE ratio {_fmt(ratio, '.3g')} against the paper's "
-             f"{_ptext(paper.TABLE6['smo'][0])} / {_ptext(paper.TABLE6['two_stage'][0])} = "
-             f"{paper.TABLE6_RATIO:.3g}.",
+    st = {k: _num((scores.get(k, {}).get("stance") or {}).get("rmse"))
+          for k in ("two_stage", "smo")}
+    st_ratio = st["smo"] / st["two_stage"] if st["two_stage"] > 0 else float("nan")
+    in_stance = (f", {st_ratio:.3g} in settled stance" if math.isfinite(st_ratio) else "")
+    lines = [f"- SMO / two-stage RMSE ratio {_fmt(ratio, '.3g')} on all rows{in_stance}, "
+             f"against the paper's {_ptext(paper.TABLE6['smo'][0])} / "
+             f"{_ptext(paper.TABLE6['two_stage'][0])} = {paper.TABLE6_RATIO:.3g}.",
              "- The two-stage estimate is better than "
              + (" and ".join(better) or "neither observer")
              + (f" (two-stage {ts:.3g} N, SMO {_fmt(smo, '.3g')} N, momentum "
