@@ -133,7 +133,7 @@ def test_table5_section_finds_the_best_cells_and_the_pattern() -> None:
     md = table5_section(ran, con, "cap")
     assert "| 20 | 20 | **0.9949** | 1.094 | 2.005 |" in md
     assert "| 10 | 50 | **0.9923** |" in md and "| 1 | 5 | 2.1057 |" in md
-    assert "Random split: best cell 50 x 10 ms, MSE 1.09 N^2" in md
+    assert "Random split: best cell 50 x 10 ms, MSE 1.09 N^2 (1.10x the paper's chosen 20 x 20 ms, 0.9949)" in md
     assert "random split +1.00, contiguous split -1.00; the random split follows" in md
     assert "Contiguous split: not run." in table5_section(ran, None, "cap")
     assert spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)

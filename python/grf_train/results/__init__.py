@@ -231,7 +231,7 @@ def table4_budget(args: argparse.Namespace) -> tuple[list[str], str]:
             "per model, the adaptive batch from 64 (Algorithm 1's rule, not its batch 16 and "
             f"{paper.ALGORITHM1.epochs} epochs on {paper.SAMPLES:,} samples), plain networks. "
             "Paper protocol: the collector's rows only (`collector rows` in Stage 1 above), "
-            f"{paper.VALID_FRACTION:.0%} of them at random for validation (`sweep table4 "
+            f"{100 * paper.VALID_FRACTION:.0f} % of them at random for validation (`sweep table4 "
             "--protocol paper`); held-out runs: 10 % of the runs held out, all their rows and "
             "their collector rows scored. Our time: grf-infer, one estimate, on this shared "
             "machine; the paper's: libtorch on theirs.")
@@ -264,7 +264,7 @@ def paper_sections(args: argparse.Namespace, work: Path, names: tuple[str, ...]
                    + (f" (a reduced recipe: the default is {d.epochs})"
                       if epochs != d.epochs else "")
                    + ", no drift term (the paper's table compares windows alone). Random: "
-                   f"{paper.VALID_FRACTION:.0%} of the windows at random scored (neighbouring "
+                   f"{100 * paper.VALID_FRACTION:.0f} % of the windows at random scored (neighbouring "
                    "windows leak into training); contiguous: the last ~22 % of the rows, cut "
                    "in a rest. The paper's split is not stated; its two best cells in bold.")
         out["table5"] = table5_section(ran, con, caption)

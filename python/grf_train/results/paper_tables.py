@@ -200,11 +200,14 @@ def table5_summary(ran: dict, con: dict) -> list[str]:
             continue
         k = int(np.nanargmin(vals))
         (bi, bc), bv = cells[k], vals[k]
-        at = ", ".join(f"{c[1]} x {c[0]} ms {ours.get(c, float('nan')):.3g} (paper {m:g})"
+        at = ", ".join(f"{c[1]} x {c[0]} ms {ours.get(c, float('nan')):.3g} "
+                       f"(paper {paper.printed(m)})"
                        for c, m in paper.table5_best(2))
+        chosen = paper.TABLE5[paper.TABLE5_CHOSEN]
         lines.append(f"- {name.capitalize()}: best cell {bc} x {bi} ms, MSE {bv:.3g} N^2 "
-                     f"({bv / paper.TABLE5[paper.TABLE5_CHOSEN]:.2f}x the paper's best "
-                     f"{paper.TABLE5[paper.TABLE5_CHOSEN]:g}); at the paper's best cells {at}.")
+                     f"({bv / chosen:.2f}x the paper's chosen {paper.TABLE5_CHOSEN[1]} x "
+                     f"{paper.TABLE5_CHOSEN[0]} ms, {paper.printed(chosen)}); at the paper's "
+                     f"two best cells {at}.")
     ok = {k: v for k, v in rho.items() if math.isfinite(v)}
     if ok:
         top = max(ok, key=lambda k: ok[k])

@@ -254,7 +254,7 @@ def step(work: Path, budget: Table6Budget, force: bool) -> tuple[dict, str]:
                "effects the estimators are not told of ("
                + ", ".join(f"`{k}={v:g}`" for k, v in EFFECTS.items())
                + f"), motions {', '.join(f'`{m}`' for m in MOTIONS)}; each log's first "
-               f"{FIT_FRACTION:.0%} trains the bridge against the load-cell column (`grf`) and "
+               f"{100 * FIT_FRACTION:.0f} % trains the bridge against the load-cell column (`grf`) and "
                "feeds close-the-loop, the rest is scored (all rows where every estimator is "
                f"valid, after {SKIP_S:g} s; settled stance: in contact, at least "
                f"{compare_settle_ms()} ms after the last flight). Observers on the nominal "
