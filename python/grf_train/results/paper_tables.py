@@ -32,6 +32,13 @@ def _fmt(v: float, spec: str = ".4g") -> str:
     return "-" if not math.isfinite(v) else format(v, spec)
 
 
+def _times(v: float) -> str:
+    """A ratio as ``5x``, ``0.711x`` or ``1,200x`` (NaN: ``-``)."""
+    if not math.isfinite(v):
+        return "-"
+    return f"{v:,.0f}x" if v >= 100 else f"{v:.3g}x"
+
+
 def _ptext(v: float) -> str:
     return paper.printed(v) if math.isfinite(v) else "-"
 
@@ -97,7 +104,7 @@ def table4_section(paper_rows: list[dict] | None, runs_rows: list[dict] | None,
             far.append((r.model, ratio))
         mark = f"**{r.model}**" if r.model == paper.CHOSEN_MODEL else str(r.model)
         out.append(f"| {mark} | {r.activation} | {r.layers} | {r.nodes} | {r.rmse_text} | "
-                   f"{_fmt(p)} | {_fmt(ratio, '.3g')}{'x' if math.isfinite(ratio) else ''} | "
+                   f"{_fmt(p)} | {_times(ratio)} | "
                    f"{_fmt(ours_r.get(cell, float('nan')))} | "
                    f"{_fmt(ours_rc.get(cell, float('nan')))} | "
                    f"{'-' if r.time_us is None else paper.printed(r.time_us)} | "
@@ -109,12 +116,14 @@ def table4_section(paper_rows: list[dict] | None, runs_rows: list[dict] | None,
     for k, label in TREND_LABELS.items():
         out.append(f"| {label} | {theirs[k][0]} of {theirs[k][1]} | "
                    f"{mine[k][0]} of {mine[k][1]} |")
-    out += ["", *table4_summary(ours_p, ours_r, times, theirs, mine, far), ""]
+    done = [int(_num(e)) for e in epochs.values() if math.isfinite(_num(e))]
+    out += ["", *table4_summary(ours_p, ours_r, times, theirs, mine, far,
+                                max(done) if done else None), ""]
     return "\n".join(out) + "\n"
 
 
 def table4_summary(ours_p: dict, ours_r: dict, times: dict, theirs: dict, mine: dict,
-                   far: list[tuple[int, float]]) -> list[str]:
+                   far: list[tuple[int, float]], epochs: int | None = None) -> list[str]:
     """The three summary lines of Table 4 (markdown list items)."""
     chosen = next(r for r in paper.TABLE4 if r.model == paper.CHOSEN_MODEL)
     cell = (chosen.activation, chosen.layers, chosen.nodes)
@@ -123,7 +132,7 @@ def table4_summary(ours_p: dict, ours_r: dict, times: dict, theirs: dict, mine: 
         ratio = p / chosen.rmse
         verdict = "within" if ratio <= FAR_FACTOR else "not within"
         line1 = (f"- Model {chosen.model} on the paper's protocol: {p:.3g} N against the "
-                 f"paper's {paper.printed(chosen.rmse)} N ({ratio:.3g}x, {verdict} 10x); on all rows of "
+                 f"paper's {paper.printed(chosen.rmse)} N ({_times(ratio)}, {verdict} 10x); on all rows of "
                  f"held-out runs {_fmt(a, '.3g')} N.")
     else:
         line1 = (f"- Model {chosen.model}: not run on the paper's protocol; on all rows of "
@@ -137,10 +146,13 @@ def table4_summary(ours_p: dict, ours_r: dict, times: dict, theirs: dict, mine: 
     t = [v / r.time_us for r in paper.TABLE4 if r.time_us
          for v in [times.get((r.activation, r.layers, r.nodes), float("nan"))]
          if math.isfinite(v)]
-    speed = (f" One estimate takes 1/{1 / np.median(t):.3g} of the paper's time (median over "
+    speed = (f" One estimate takes 1/{1 / np.median(t):,.0f} of the paper's time (median over "
              f"{len(t)} models; grf-infer here against their libtorch)." if t else "")
-    why = (f": our training budget (the caption) against the paper's {paper.ALGORITHM1.epochs} "
-           f"epochs of Algorithm 1 on {paper.SAMPLES:,} samples" if far else "")
+    ours = f"at most {epochs} epochs" if epochs else "the caption's budget"
+    why = (f": a training budget ({ours} here) against the paper's "
+           f"{paper.ALGORITHM1.epochs} epochs of Algorithm 1 on {paper.SAMPLES:,} samples; the "
+           "failing 27-layer cells are plain deep stacks that do not start to learn within it"
+           if far else "")
     line3 = (f"- {len(far)} of {len(paper.TABLE4)} cells more than 10x from the paper's "
              "figure on its protocol" + (" (models " + ", ".join(str(m) for m, _ in far) + ")"
                                          if far else "") + why + "." + speed)
