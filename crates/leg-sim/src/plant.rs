@@ -24,6 +24,8 @@
 //! - The only collider is the foot ball (radius `foot_radius`, centred at the calf tip) against a
 //!   fixed ground cuboid; both have the friction coefficient `foot_friction`. The ball rolls: its
 //!   contact point moves by `radius * calf rotation`.
+//! - `thermal_tau`, `thermal_gain`: the motors' thermal torque-constant drift
+//!   ([`crate::thermal`]), a factor on the commanded torques before `torque_scale`.
 //! - `knee_backlash > 0` adds a fourth DoF: a motor rotor on the thigh, coaxial with the knee,
 //!   carrying the knee armature. The motor torque acts on the rotor; the rotor drives the calf
 //!   through a stiff spring-damper that transmits nothing inside the dead band `|theta_rotor -
@@ -57,6 +59,7 @@
 //! from the foot–ground contact impulses of that step divided by `dt` (normal and friction, both
 //! world components). Rigid contact: a landing spike is the landing impulse over one step.
 
+use crate::thermal::Thermal;
 use leg_model::{Robot, kinematics};
 use rapier2d::math::{Real, Vector};
 use rapier2d::prelude::*;
@@ -125,6 +128,7 @@ struct Leg {
     rotor: Option<RigidBodyHandle>,
     foot_collider: ColliderHandle,
     torque_scale: f64,
+    thermal: Thermal,
     backlash: Option<Backlash>,
     steps: u64,
     state: PlantState,
@@ -390,6 +394,7 @@ impl Leg {
             rotor,
             foot_collider,
             torque_scale: fx.torque_scale,
+            thermal: Thermal::new(fx, dt),
             backlash,
             steps: 0,
             state: PlantState::default(),
@@ -550,12 +555,14 @@ impl Leg {
         ([sign * f[0] * inv_dt, sign * f[1] * inv_dt], any)
     }
 
-    /// Set the body torques of `tau_commanded` (N m at hip and knee, before `torque_scale`) for
-    /// the next world step.
-    fn apply(&self, world: &mut PhysicsWorld, tau_commanded: [f64; 2]) {
+    /// Set the body torques of `tau_commanded` (N m at hip and knee, before `torque_scale` and
+    /// the thermal drift, [`crate::thermal`], whose state advances one control period) for the
+    /// next world step.
+    fn apply(&mut self, world: &mut PhysicsWorld, tau_commanded: [f64; 2]) {
         let s = self.torque_scale;
-        let tau1 = s * tau_commanded[0];
-        let tau2 = s * tau_commanded[1];
+        let k = self.thermal.step(tau_commanded);
+        let tau1 = s * k[0] * tau_commanded[0];
+        let tau2 = s * k[1] * tau_commanded[1];
         // Joint torques as equal and opposite body torques on child and parent.
         let mut thigh_t = tau1;
         let calf_t;
@@ -689,7 +696,7 @@ impl PlantBatch {
     /// Set the commanded torques (N m, before `torque_scale`) of the leg in `slot` for the next
     /// [`PlantBatch::step`] (no-op for an empty slot).
     pub fn set_torque(&mut self, slot: usize, tau_commanded: [f64; 2]) {
-        if let Some(Some(leg)) = self.slots.get(slot) {
+        if let Some(Some(leg)) = self.slots.get_mut(slot) {
             leg.apply(&mut self.world, tau_commanded);
         }
     }
