@@ -150,8 +150,9 @@ def table4_summary(ours_p: dict, ours_r: dict, times: dict, theirs: dict, mine: 
              f"{len(t)} models; grf-infer here against their libtorch)." if t else "")
     ours = f"at most {epochs} epochs" if epochs else "the caption's budget"
     why = (f": a training budget ({ours} here) against the paper's "
-           f"{paper.ALGORITHM1.epochs} epochs of Algorithm 1 on {paper.SAMPLES:,} samples; the "
-           "failing 27-layer cells are plain deep stacks that do not start to learn within it"
+           f"{paper.ALGORITHM1.epochs} epochs of Algorithm 1 on {paper.SAMPLES:,} samples"
+           + ("; the far 27-layer cells are plain deep stacks that do not start to learn "
+              "within it" if any(paper.TABLE4[m - 1].layers == 27 for m, _ in far) else "")
            if far else "")
     line3 = (f"- {len(far)} of {len(paper.TABLE4)} cells more than 10x from the paper's "
              "figure on its protocol" + (" (models " + ", ".join(str(m) for m, _ in far) + ")"
