@@ -4,7 +4,12 @@
   (18 models) on simulated logs: validation RMSE (held-out runs) and the time of one estimate
   measured through grf-infer (``engine.time_estimate``), not torch.
 * ``table5``: the bridge with intervals 1/5/10/20/50 ms x counts 5/10/20/50 (20 models) on the
-  Sim2Real CSV: MSE and R^2 on the contiguous held-out part.
+  Sim2Real CSV: MSE and R^2 on the contiguous held-out part, or with ``--split random`` on 10 %
+  of the windows drawn at random.
+
+``table4 --protocol paper`` scores the paper's way as its text reads: the data collector's rows
+only (``grf_train.rows.collector_rows``), 10 % of them at random for validation; the default
+(``runs``) holds out whole runs and scores all their rows and, besides, their collector rows.
 
 Trials are independent function calls (:func:`run_trial`): on local processes by default
 (``concurrent.futures.ProcessPoolExecutor``), or as Ray tasks with ``--engine ray`` (a running
@@ -490,8 +495,10 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
         from grf_train.bridge import BridgeRecipe
 
         d = BridgeRecipe()
-        note = ("\nMSE on the contiguous held-out part (last ~22 % of the rows, cut in a rest "
-                "period), default bridge recipe (the oldest rows left out, as in train-bridge) "
+        where = ("10 % of the windows at random (neighbouring windows leak into training)"
+                 if any(r.get("split") == "random" for r in rows) else
+                 "the contiguous held-out part (last ~22 % of the rows, cut in a rest period)")
+        note = (f"\nMSE on {where}, default bridge recipe (the oldest rows left out, as in train-bridge) "
                 f"with one seed per cell; the deployed default averages {d.ensemble} and uses a "
                 f"{d.count} x {d.interval_ms} ms window, which is not a cell of this grid "
                 "(grf_train.bridge says why).\n")
