@@ -11,6 +11,14 @@ use std::time::Duration;
 
 use common::child::{bin, spawn_running, wait_within};
 
+/// The tests here run real-time drivers, whose watchdogs (a few ms) would trip if several ran
+/// at once on a small machine: each holds this lock for its whole run.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 use leg_driver::mcaplog::read_log;
 use leg_driver::record::Mode;
 
@@ -23,6 +31,7 @@ enum Stop {
 /// Start a real-time simulated run, wait until it reports running, stop it, and check the
 /// safe stop: exit 0, output ending with `final mode: off`, a finished log ending off.
 fn stop_with(how: Stop, name: &str) {
+    let _serial = one_at_a_time();
     let dir = tempfile::Builder::new()
         .prefix("leg-driver-signal-")
         .tempdir()
@@ -113,6 +122,7 @@ fn a_run_that_cannot_open_its_bus_leaves_no_log_behind() {
 
 #[test]
 fn bringup_reads_back_asks_before_zeroing_and_soft_starts_into_homing() {
+    let _serial = one_at_a_time();
     use std::io::Write;
     // The simulated leg stands loaded on the ground and folds under zero torque: a short
     // read-back. The operator answers "no": nothing is zeroed, then the soft start and homing.
