@@ -390,6 +390,56 @@ mod tests {
     }
 
     #[test]
+    fn damping_forgives_the_joint_stops_but_no_other_state_limit() {
+        // Under damping alone the leg folds onto its stops: a position past its limit is no
+        // fault there, a velocity past its limit still is; in Running both are.
+        let c = cfg(StaleAction::Flag);
+        let at_stop = Inputs {
+            q: [3.1, -0.8],
+            ..calm(40)
+        };
+        let too_fast = Inputs {
+            dq: [40.0, 0.0],
+            ..calm(40)
+        };
+        let damping = SupervisorState {
+            damping_since: 35,
+            ..SupervisorState::new(Mode::Damping)
+        };
+        assert_eq!(step(&c, damping, &at_stop).faults, 0);
+        assert_eq!(step(&c, damping, &too_fast).faults, fault::VELOCITY_LIMIT);
+        let running = SupervisorState::new(Mode::Running);
+        assert_eq!(step(&c, running, &at_stop).faults, fault::POSITION_LIMIT);
+        assert_eq!(step(&c, running, &too_fast).faults, fault::VELOCITY_LIMIT);
+    }
+
+    #[test]
+    fn the_load_cell_is_stale_only_past_its_age_and_every_stop_is_reported() {
+        let running = SupervisorState::new(Mode::Running);
+        let aged = |age| Inputs {
+            loadcell: Some(LoadCellInput { grf: 1.0, age }),
+            ..calm(40)
+        };
+        for action in [StaleAction::Flag, StaleAction::Damp] {
+            let c = cfg(action);
+            // `loadcell_stale` = 0.05 s: a reading exactly that old is still fresh.
+            assert_eq!(step(&c, running, &aged(0.05)).faults, 0, "{action:?}");
+            let d = step(&c, running, &aged(0.051));
+            assert_eq!(d.faults, fault::LOADCELL_STALE, "{action:?}");
+        }
+        let stop = Inputs {
+            stop: true,
+            ..calm(40)
+        };
+        let d = step(&cfg(StaleAction::Flag), running, &stop);
+        assert_eq!(d.faults, fault::STOP_REQUESTED);
+        assert_eq!(
+            (d.state.mode, d.state.exit),
+            (Mode::Damping, Some(ExitReason::Stopped))
+        );
+    }
+
+    #[test]
     fn a_loop_never_started_switches_off() {
         let c = cfg(StaleAction::Flag);
         let d = step(&c, SupervisorState::new(Mode::Unconfigured), &calm(0));
