@@ -63,16 +63,7 @@ impl LegSimPlant {
     /// The leg standing still at hip height `h0` (m), with the robot's effects; sensor noise
     /// seeded by `seed`.
     pub fn new(robot: &Robot, h0: f64, seed: u64) -> Result<Self, leg_sim::SimError> {
-        let plant = leg_sim::Plant::new(robot, h0)?;
-        let mut sensors = leg_sim::Sensors::new(&robot.effects, robot.control_period, seed)?;
-        let s = plant.state();
-        let m = sensors.measure(&s);
-        let last = Self::convert(&s, &m);
-        Ok(Self {
-            plant,
-            sensors,
-            last,
-        })
+        Self::with_plant(leg_sim::Plant::new(robot, h0)?, robot, seed)
     }
 
     /// The leg lifted ([`leg_sim::Plant::lifted`]: the carriage held on a stop, the foot never
@@ -80,6 +71,15 @@ impl LegSimPlant {
     /// seeded by `seed`.
     pub fn lifted(robot: &Robot, q0: [f64; 2], seed: u64) -> Result<Self, leg_sim::SimError> {
         let plant = leg_sim::Plant::lifted(robot, q0, leg_sim::PlantConfig::default())?;
+        Self::with_plant(plant, robot, seed)
+    }
+
+    /// `plant` with the robot's sensing effects (noise seeded by `seed`), its first reading taken.
+    fn with_plant(
+        plant: leg_sim::Plant,
+        robot: &Robot,
+        seed: u64,
+    ) -> Result<Self, leg_sim::SimError> {
         let mut sensors = leg_sim::Sensors::new(&robot.effects, robot.control_period, seed)?;
         let s = plant.state();
         let m = sensors.measure(&s);
