@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from grf_train.atomic import atomic_path, write_text
+from grf_train.atomic import write_text
 from grf_train.models import MLP
 
 
@@ -99,12 +99,6 @@ class History:
     def to_dict(self) -> dict:
         """Plain dict for metrics files."""
         return asdict(self)
-
-
-def atomic_save(obj: object, path: str | Path) -> None:
-    """``torch.save`` to a temporary file in the same directory, then rename over ``path``."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
