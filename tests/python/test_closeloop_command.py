@@ -9,13 +9,20 @@ import numpy as np
 import pytest
 import tomllib
 from support import testdata
+from support.cli import Ran, grf_train
 
 REQUIRED = ("effects", "rmse_before", "rmse_after", "r2_before", "r2_after", "unexplained")
 
 
-def run(*args: str) -> subprocess.CompletedProcess:
+def console(*args: str) -> subprocess.CompletedProcess:
+    """``grf-train close-loop`` through the console entry point in a fresh interpreter."""
     return subprocess.run([sys.executable, "-m", "grf_train.cli", "close-loop", *args],
                           capture_output=True, text=True, timeout=600)
+
+
+def run(*args: str) -> Ran:
+    """``grf-train close-loop`` in this process (no interpreter start-up)."""
+    return grf_train("close-loop", *args)
 
 
 def test_help() -> None:
@@ -26,7 +33,7 @@ def test_help() -> None:
 def test_command_on_a_log_with_extra_base_mass(tmp_path: Path) -> None:
     log = testdata.make_log(tmp_path / "log.csv", {"extra_base_mass": 0.5}, seconds=20.0, seed=4)
     out = tmp_path / "out"
-    p = run("--measured", str(log), "--robot", "default", "--out", str(out), "--json", "--bootstrap", "50")
+    p = console("--measured", str(log), "--robot", "default", "--out", str(out), "--json", "--bootstrap", "50")
     assert p.returncode == 0, p.stderr
     report = json.loads(p.stdout)
     for k in REQUIRED:
@@ -62,7 +69,7 @@ def test_retrain_keeps_stdout_one_json_object_and_trains_on_stance(tmp_path: Pat
     log = testdata.make_log(tmp_path / "log.csv", {"knee_coulomb": 0.3}, seconds=20.0, seed=5)
     out = tmp_path / "out"
     p = run("--measured", str(log), "--robot", "default", "--out", str(out), "--json",
-            "--bootstrap", "20", "--retrain")
+            "--bootstrap", "20", "--retrain", "--retrain-seconds", "6")
     assert p.returncode == 0, p.stderr
     report = json.loads(p.stdout)  # the stage-1 trainings print to stderr, not here
     header = (out / "train_before.csv").read_text().splitlines()[0].split(",")

@@ -16,6 +16,7 @@ import torch
 from grf_train import export_module, weights
 from grf_train.torch_import import UnsupportedModel
 from safetensors.torch import save_file
+from support.cli import Ran, grf_train
 from torch import nn
 
 grf_rs = pytest.importorskip("grf_rs")
@@ -29,7 +30,12 @@ def relu_net(seed: int = 0) -> nn.Sequential:
                          nn.Linear(32, 1)).eval()
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+def _cli(*args: str) -> Ran:
+    return grf_train("export", *args)
+
+
+def _console(*args: str) -> subprocess.CompletedProcess[str]:
+    """The console entry point in a fresh interpreter (one test keeps this path covered)."""
     return subprocess.run([sys.executable, "-m", "grf_train.cli", "export", *args],
                           capture_output=True, text=True, cwd=ROOT)
 
@@ -46,7 +52,8 @@ def test_relu_torchscript_exports_exactly(tmp_path: Path, how: str) -> None:
     user = tmp_path / "USER.pt"
     ts.save(str(user))
     out = tmp_path / "M.safetensors"
-    r = _cli("--torchscript", str(user), "--out", str(out), "--check", "--json")
+    run = _console if how == "script" else _cli
+    r = run("--torchscript", str(user), "--out", str(out), "--check", "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["stage1_activation"] == "relu" and summary["reference"].startswith("the original")

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 from grf_train import weights
+from support.cli import Ran, grf_train
 
 ROOT = Path(__file__).resolve().parents[2]
 PT = ROOT.parent / "shared" / "peer" / "author-stage1-model1.pt"
@@ -77,15 +78,20 @@ def test_features_helpers() -> None:
     assert b.shape == (500, 20) and b[499, -1] == 499 and b[499, 0] == 499 - 380 and b[5, 0] == 0
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+def _console(*args: str) -> subprocess.CompletedProcess[str]:
+    """The console entry point in a fresh interpreter."""
     return subprocess.run([sys.executable, "-m", "grf_train.cli", "export", *args], capture_output=True, text=True,
                           cwd=ROOT)
+
+
+def _cli(*args: str) -> Ran:
+    return grf_train("export", *args)
 
 
 @pytest.mark.skipif(not PT.exists(), reason="authors' model not available")
 def test_export_torchscript_cli(tmp_path: Path) -> None:
     out = tmp_path / "M1.safetensors"
-    r = _cli("--torchscript", str(PT), "--out", str(out), "--json")
+    r = _console("--torchscript", str(PT), "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["stage1_sizes"] == [14] + [32] * 8 + [1]

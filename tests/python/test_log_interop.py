@@ -15,6 +15,7 @@ import pytest
 import torch
 from grf_train import weights
 from grf_train.data import DataError, read_log
+from support.cli import Ran, grf_train
 
 grf_rs = pytest.importorskip("grf_rs")
 pd = pytest.importorskip("pandas")
@@ -40,10 +41,14 @@ def model(tmp_path: Path) -> Path:
     return weights.save_model(tmp_path / "M.safetensors", stage1=net)
 
 
-def _evaluate(model: Path, data: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "grf_train.cli", "evaluate", "--model", str(model),
-                           "--data", str(data), "--stage1-only", "--json"],
-                          capture_output=True, text=True, cwd=ROOT)
+def _evaluate(model: Path, data: Path, console: bool = False) -> subprocess.CompletedProcess[str] | Ran:
+    """``grf-train evaluate --stage1-only --json``: in this process, or with ``console`` through
+    the console entry point in a fresh interpreter."""
+    args = ["evaluate", "--model", str(model), "--data", str(data), "--stage1-only", "--json"]
+    if not console:
+        return grf_train(*args)
+    return subprocess.run([sys.executable, "-m", "grf_train.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT)
 
 
 def test_pandas_csv_with_its_index_scores_as_the_original(tmp_path: Path, model: Path) -> None:
@@ -56,7 +61,7 @@ def test_pandas_csv_with_its_index_scores_as_the_original(tmp_path: Path, model:
         "quoted.csv": {"quoting": csv.QUOTE_ALL},
         "bom.csv": {"encoding": "utf-8-sig"},
     }
-    want = json.loads(_evaluate(model, original).stdout)["rmse"]
+    want = json.loads(_evaluate(model, original, console=True).stdout)["rmse"]
     for name, options in variants.items():
         path = tmp_path / name
         frame.to_csv(path, **options)  # index=True, NaN as empty cells: pandas' defaults

@@ -15,6 +15,7 @@ import torch
 from grf_train import onnx_export, onnx_import, prior, weights
 from grf_train.drift import ThermalDrift
 from grf_train.torch_import import UnsupportedModel
+from support.cli import Ran, grf_train
 from torch import nn
 
 grf_rs = pytest.importorskip("grf_rs")
@@ -25,7 +26,12 @@ from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+def _cli(*args: str) -> Ran:
+    return grf_train("export", *args)
+
+
+def _console(*args: str) -> subprocess.CompletedProcess[str]:
+    """The console entry point in a fresh interpreter (the acceptance form's path)."""
     return subprocess.run([sys.executable, "-m", "grf_train.cli", "export", *args],
                           capture_output=True, text=True, cwd=ROOT)
 
@@ -53,7 +59,7 @@ def two_stage(path: Path, drift: bool = True) -> Path:
 def test_two_stage_onnx_checked_against_onnxruntime(tmp_path: Path) -> None:
     src = two_stage(tmp_path / "two.safetensors")
     out = tmp_path / "two.onnx"
-    r = _cli("--weights", str(src), "--onnx", "--out", str(out), "--check", "--json")
+    r = _console("--weights", str(src), "--onnx", "--out", str(out), "--check", "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["format"] == "onnx" and s["onnx_tolerance"] == 1e-4

@@ -34,16 +34,18 @@ def simulate_training_log(robot_spec: str, path: Path, seconds: float = 60.0, se
     return "grf_rs.simulate"
 
 
-def train_quick(data: Path, out: Path, robot_spec: str) -> Path:
+def train_quick(data: Path, out: Path, robot_spec: str, seconds: float = 0.0) -> Path:
     """``grf-train train-stage1 --quick --data DATA --out OUT --robot ROBOT`` (the robot's
-    geometry sets the static-map prior); returns the weights path."""
+    geometry sets the static-map prior), with ``--max-seconds SECONDS`` when ``seconds > 0``
+    (else the quick profile's budget); returns the weights path."""
     from grf_train.commands import train_stage1
 
     parser = argparse.ArgumentParser()
     train_stage1.add_arguments(parser)
     # No coverage runs: before and after are trained on each model's own simulation only.
     args = parser.parse_args(["--data", str(data), "--out", str(out), "--quick",
-                              "--robot", robot_spec, "--coverage-runs", "0"])
+                              "--robot", robot_spec, "--coverage-runs", "0",
+                              "--max-seconds", str(seconds)])
     # stdout belongs to the calling command (close-loop --json prints one JSON object there).
     with contextlib.redirect_stdout(sys.stderr):
         code = train_stage1.run(args)
@@ -52,15 +54,17 @@ def train_quick(data: Path, out: Path, robot_spec: str) -> Path:
     return out / "stage1.safetensors"
 
 
-def retrain_pair(robot_spec: str, updated_robot: Path, out: Path) -> tuple[str, str, dict]:
-    """Train stage 1 on the current and on the updated model's simulation."""
+def retrain_pair(robot_spec: str, updated_robot: Path, out: Path,
+                 seconds: float = 0.0) -> tuple[str, str, dict]:
+    """Train stage 1 on the current and on the updated model's simulation, each within
+    ``seconds`` of wall time (0: the quick profile's budget)."""
     t0 = time.perf_counter()
     info: dict = {}
     paths = []
     for tag, spec in (("before", robot_spec), ("after", str(updated_robot))):
         log = out / f"train_{tag}.csv"
         engine = simulate_training_log(spec, log)
-        w = train_quick(log, out / f"stage1_{tag}", spec)
+        w = train_quick(log, out / f"stage1_{tag}", spec, seconds)
         paths.append(str(w))
         info[tag] = {"robot": spec, "data": str(log), "simulator": engine, "weights": str(w)}
     info["seconds"] = time.perf_counter() - t0

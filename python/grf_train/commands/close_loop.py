@@ -30,6 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stage1", help="stage-1 weights trained on the current model's simulation (third view; stage-1 and two-stage errors)")
     parser.add_argument("--stage1-after", help="stage-1 weights trained on the updated model's simulation (after)")
     parser.add_argument("--retrain", action="store_true", help="re-train stage 1 (quick profile) on the current and the updated model's simulation")
+    parser.add_argument("--retrain-seconds", type=float, default=0.0, metavar="S",
+                        help="wall budget of each --retrain training in seconds (default 0: the quick profile's)")
     parser.add_argument("--no-resim", action="store_true", help="skip re-simulating the held-out motion with the reference simulator")
     parser.add_argument("--no-bridge", action="store_true", help="estimate logs: skip training the bridge networks")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -75,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         if args.retrain:
             from grf_train.closeloop.retrain import retrain_pair
 
-            opts.retrain = lambda robot_path: retrain_pair(args.robot, robot_path, out)
+            opts.retrain = lambda robot_path: retrain_pair(args.robot, robot_path, out,
+                                                          seconds=args.retrain_seconds)
         report = run_joint(logs if len(logs) > 1 else cols, dt, out, opts)
     else:
         from grf_train.closeloop.signal_level import run_estimate
