@@ -289,7 +289,7 @@ pub(crate) fn forward(
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use avx2::act8;
+pub(crate) use avx2::{act8, splat, splat_source};
 
 mod portable {
     use super::{Kind, Layer};
@@ -481,7 +481,7 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     #[allow(clippy::needless_range_loop)] // fixed-size register tiles, indexed on purpose
-    unsafe fn rows<const R: usize, const S: usize>(
+    pub(super) unsafe fn rows<const R: usize, const S: usize>(
         w: *const f32,
         ld: usize,
         x: *const f32,
@@ -498,6 +498,26 @@ mod avx2 {
                 acc[0][r] = _mm256_loadu_ps(b.add(8 * r));
             }
             let mut j = 0;
+            // Blocks of 8 inputs: each input broadcast from registers (one 4-value load per
+            // half block, then an in-lane shuffle per input) instead of one broadcast load
+            // each, which leaves the load ports to the weights. The same inputs go into the
+            // same accumulator sets in the same order as below (S divides 8). Only for tiles of
+            // several chunks, where the weight loads per input outnumber the one broadcast.
+            if R > 1 && 8 % S == 0 {
+                while j + 8 <= n {
+                    let halves = [splat_source(x.add(j)), splat_source(x.add(j + 4))];
+                    for e in 0..8 {
+                        let xs = splat(halves[e / 4], e % 4);
+                        let s = e % S;
+                        let col = w.add((j + e) * ld);
+                        for r in 0..R {
+                            acc[s][r] =
+                                _mm256_fmadd_ps(_mm256_loadu_ps(col.add(8 * r)), xs, acc[s][r]);
+                        }
+                    }
+                    j += 8;
+                }
+            }
             while j + S <= n {
                 for s in 0..S {
                     let xs = _mm256_set1_ps(*x.add(j + s));
@@ -520,6 +540,34 @@ mod avx2 {
             for r in 0..R {
                 _mm256_storeu_ps(y.add(8 * r), act8(act, acc[0][r]));
             }
+        }
+    }
+
+    /// The 4 values at `p` in both 128-bit lanes, for [`splat`]: one load for 4 broadcasts.
+    ///
+    /// # Safety
+    /// `p` holds 4 values.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(crate) unsafe fn splat_source(p: *const f32) -> __m256 {
+        // SAFETY: p holds 4 values (unaligned load).
+        let mut v = unsafe { _mm256_broadcast_ps(&_mm_loadu_ps(p)) };
+        // Through an empty `asm!` block the optimiser cannot see into, so that it does not
+        // turn the shuffles of `splat` back into one broadcast load per value.
+        // SAFETY: an empty instruction sequence on one register operand.
+        unsafe { std::arch::asm!("/* {0} */", inout(ymm_reg) v, options(pure, nomem, nostack)) };
+        v
+    }
+
+    /// Value `e` (`0..4`) of a [`splat_source`] in all 8 lanes (one in-lane shuffle).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(crate) fn splat(v: __m256, e: usize) -> __m256 {
+        match e {
+            0 => _mm256_permute_ps::<0x00>(v),
+            1 => _mm256_permute_ps::<0x55>(v),
+            2 => _mm256_permute_ps::<0xAA>(v),
+            _ => _mm256_permute_ps::<0xFF>(v),
         }
     }
 
@@ -994,6 +1042,71 @@ mod tests {
                 "{isa:?}: {y} vs {}",
                 a[0]
             );
+        }
+    }
+
+    /// `rows::<R, S>` without activation, emulated in scalar f32 with the documented order:
+    /// the bias starts set 0, input `j` goes into set `j % S` while a whole group of `S`
+    /// remains, the rest into set 0, every product fused (`mul_add`), then the sets' tree sum.
+    fn rows_in_order(w: &[f32], ld: usize, x: &[f32], b: &[f32], s: usize, o: usize) -> f32 {
+        let n = x.len();
+        let mut acc = vec![0.0f32; s];
+        acc[0] = b[o];
+        let whole = n / s * s;
+        for (j, xj) in x.iter().enumerate() {
+            let set = if j < whole { j % s } else { 0 };
+            acc[set] = w[j * ld + o].mul_add(*xj, acc[set]);
+        }
+        let mut width = s;
+        while width > 1 {
+            let half = width / 2;
+            for k in 0..half {
+                acc[k] += acc[k + half];
+            }
+            if width % 2 == 1 {
+                acc[0] += acc[width - 1];
+            }
+            width = half;
+        }
+        acc[0]
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn dense_tiles_sum_in_the_documented_order_bit_for_bit() {
+        if !Isa::Avx2Fma.supported() {
+            return;
+        }
+        let mut seed = 11u32;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        // Input counts with and without whole blocks of 8 and remainders of every kind.
+        for n in [1, 3, 7, 8, 13, 14, 20, 32, 40] {
+            let ld = 32;
+            let w: Vec<f32> = (0..n * ld).map(|_| rnd()).collect();
+            let x: Vec<f32> = (0..n).map(|_| 4.0 * rnd()).collect();
+            let b: Vec<f32> = (0..ld).map(|_| rnd()).collect();
+            let check = |got: &[f32], r: usize, s: usize| {
+                for (o, g) in got.iter().enumerate().take(8 * r) {
+                    let want = rows_in_order(&w, ld, &x, &b, s, o);
+                    assert_eq!(g.to_bits(), want.to_bits(), "n {n} R {r} S {s} output {o}");
+                }
+            };
+            let mut y = [0.0f32; 32];
+            // SAFETY: AVX2 and FMA checked above; w holds n ld values, x n, b and y 32.
+            unsafe {
+                let (wp, xp, bp, yp) = (w.as_ptr(), x.as_ptr(), b.as_ptr(), y.as_mut_ptr());
+                avx2::rows::<4, 2>(wp, ld, xp, n, bp, yp, None);
+                check(&y, 4, 2);
+                avx2::rows::<2, 4>(wp, ld, xp, n, bp, yp, None);
+                check(&y, 2, 4);
+                avx2::rows::<1, 4>(wp, ld, xp, n, bp, yp, None);
+                check(&y, 1, 4);
+                avx2::rows::<2, 3>(wp, ld, xp, n, bp, yp, None);
+                check(&y, 2, 3);
+            }
         }
     }
 

@@ -307,6 +307,26 @@ unsafe fn forward_with<const A: u8>(lanes: &Lanes, x: *const f32) -> f32 {
             }
             racc[0] = at(&lanes.r_b, 0);
             let mut k = 0;
+            // Blocks of 8 inputs broadcast from registers, as `kernel`'s dense tiles do (the
+            // same inputs into the same sets in the same order as the loop below).
+            while k + 8 <= lanes.n_in {
+                let halves = [
+                    crate::kernel::splat_source(x.add(k)),
+                    crate::kernel::splat_source(x.add(k + 4)),
+                ];
+                for e in 0..8 {
+                    let xs = crate::kernel::splat(halves[e / 4], e % 4);
+                    let s = e % 2;
+                    for u in 0..4 {
+                        let wv = at(&lanes.w_in, ((k + e) * LANES + 4 * half + u) * LANES);
+                        acc[s][u] = _mm256_fmadd_ps(wv, xs, acc[s][u]);
+                    }
+                    if half == 0 {
+                        racc[s] = _mm256_fmadd_ps(at(&lanes.r_in, (k + e) * LANES), xs, racc[s]);
+                    }
+                }
+                k += 8;
+            }
             while k + 2 <= lanes.n_in {
                 for s in 0..2 {
                     let xs = _mm256_set1_ps(*x.add(k + s));
