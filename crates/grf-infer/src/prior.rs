@@ -93,8 +93,8 @@ impl StaticMapPrior {
     /// (rad) with the leg at rest; finite for every finite input (see [`MIN_DET`]).
     #[inline]
     pub fn fz(&self, q: [f64; 2], tau: [f64; 2]) -> f64 {
-        let (s1, c1) = q[0].sin_cos();
-        let (s12, c12) = (q[0] + q[1]).sin_cos();
+        let (s1, c1) = sin_cos(q[0]);
+        let (s12, c12) = sin_cos(q[0] + q[1]);
         let r = self.foot_radius;
         // Joint block of the contact Jacobian, rows x and z.
         let a = self.l1 * c1 + self.l2 * c12 + r;
@@ -116,6 +116,59 @@ impl StaticMapPrior {
     pub fn eval(&self, input: &[f32]) -> f64 {
         let v = |k: usize| input.get(self.cols[k]).copied().unwrap_or(f32::NAN) as f64;
         self.fz([v(0), v(1)], [v(2), v(3)])
+    }
+}
+
+/// Arguments up to this magnitude (rad) take [`sin_cos`]'s own reduction; larger ones (and
+/// non-finite ones) the standard library's.
+const REDUCE_MAX: f64 = 1e5;
+
+/// `(sin x, cos x)` for the static map, within 1 ulp of the standard library's on
+/// `|x| <= REDUCE_MAX` and equal to it beyond. It runs on every stage-1 tick, where the library
+/// call's cost is not hidden behind the network: `x = k pi/2 + r` with the nearest integer
+/// `k` (Cody and Waite's reduction with fdlibm's two parts of `pi/2`; `k pi/2`'s first part is
+/// exact for `|k| < 2^20`), then fdlibm's minimax polynomials for `sin r` and `cos r` on `|r| <=
+/// pi/4`, swapped and signed by `k mod 4`.
+#[inline]
+// fdlibm's constants as it prints them (each rounds to the double it stands for).
+#[allow(clippy::excessive_precision)]
+fn sin_cos(x: f64) -> (f64, f64) {
+    // fdlibm (e_rem_pio2.c, k_sin.c, k_cos.c).
+    const PIO2_1: f64 = 1.570_796_326_734_125_614_17;
+    const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11;
+    const S: [f64; 6] = [
+        -1.666_666_666_666_663_243_48e-1,
+        8.333_333_333_322_489_461_24e-3,
+        -1.984_126_982_985_794_931_34e-4,
+        2.755_731_370_707_006_767_89e-6,
+        -2.505_076_025_340_686_341_95e-8,
+        1.589_690_995_211_550_102_21e-10,
+    ];
+    const C: [f64; 6] = [
+        4.166_666_666_666_660_190_37e-2,
+        -1.388_888_888_887_410_957_49e-3,
+        2.480_158_728_947_672_941_78e-5,
+        -2.755_731_435_139_066_330_35e-7,
+        2.087_572_321_298_174_827_90e-9,
+        -1.135_964_755_778_819_482_65e-11,
+    ];
+    /// `1.5 * 2^52`: adding and subtracting it rounds to the nearest integer.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    if x.is_nan() || x.abs() > REDUCE_MAX {
+        return x.sin_cos();
+    }
+    let k = (x * std::f64::consts::FRAC_2_PI + ROUND) - ROUND;
+    let r = (x - k * PIO2_1) - k * PIO2_1T;
+    let z = r * r;
+    let ps = S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5])));
+    let pc = C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5]))));
+    let s = r + z * r * (S[0] + z * ps);
+    let c = 1.0 - (0.5 * z - z * z * pc);
+    match (k as i64) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
     }
 }
 
@@ -170,6 +223,78 @@ mod tests {
         assert_eq!(p.eval(&row), direct);
         // The authors' RaiSim rest pose: about the robot's weight less the links' share.
         assert!((18.0..21.0).contains(&direct), "{direct}");
+    }
+
+    #[test]
+    fn sin_cos_matches_the_standard_library() {
+        let mut xs: Vec<f64> = (-400_000..=400_000).map(|i| i as f64 * 5e-5).collect();
+        // Near the quadrant edges, large arguments, the fallback's side of its bound.
+        for k in -40..=40 {
+            let edge = k as f64 * std::f64::consts::FRAC_PI_4;
+            xs.extend([
+                edge,
+                edge + 1e-12,
+                edge - 1e-12,
+                edge.next_up(),
+                edge.next_down(),
+            ]);
+        }
+        xs.extend([
+            1e3 + 0.1,
+            -7777.7,
+            99_999.9,
+            1e5,
+            1e5 + 1.0,
+            3e7,
+            -1e300,
+            0.0,
+            -0.0,
+        ]);
+        let mut worst = 0.0f64;
+        for x in xs {
+            let (s, c) = sin_cos(x);
+            let (rs, rc) = x.sin_cos();
+            let err = (s - rs).abs().max((c - rc).abs());
+            worst = worst.max(err);
+            assert!(
+                err <= 4.5e-16,
+                "sin_cos({x}) = ({s}, {c}), std ({rs}, {rc})"
+            );
+        }
+        eprintln!("sin_cos: max difference from std {worst:.2e}");
+        for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let (s, c) = sin_cos(x);
+            assert!(s.is_nan() && c.is_nan(), "{x}");
+        }
+    }
+
+    #[test]
+    fn static_map_matches_the_standard_library_form() {
+        let p = authors_prior();
+        let by_std = |q: [f64; 2], tau: [f64; 2]| {
+            let (s1, c1) = q[0].sin_cos();
+            let (s12, c12) = (q[0] + q[1]).sin_cos();
+            let r = p.foot_radius;
+            let (a, b) = (p.l1 * c1 + p.l2 * c12 + r, p.l2 * c12 + r);
+            let (c, d) = (p.l1 * s1 + p.l2 * s12, p.l2 * s12);
+            let det = a * d - b * c;
+            let det = if det.abs() < MIN_DET {
+                MIN_DET.copysign(if det < 0.0 { -1.0 } else { 1.0 })
+            } else {
+                det
+            };
+            (b * tau[0] - a * tau[1]) / det
+        };
+        for i in 0..2000 {
+            let t = i as f64 * 0.37;
+            let q = [1.05 + 0.6 * t.sin(), -2.1 + 0.9 * (1.3 * t).cos()];
+            let tau = [3.0 * (0.7 * t).sin(), 5.0 * (0.3 * t).cos()];
+            let (got, want) = (p.fz(q, tau), by_std(q, tau));
+            assert!(
+                (got - want).abs() <= 1e-12 * want.abs().max(1.0),
+                "q {q:?} tau {tau:?}: {got} vs {want}"
+            );
+        }
     }
 
     #[test]
