@@ -63,6 +63,13 @@ PAPER_TABLE4 = {(r.activation, r.layers, r.nodes):
 PAPER_TABLE5 = {(count, interval): {"mse": paper.printed(mse)}
                 for (interval, count), mse in paper.TABLE5.items()}
 
+#: The Table 4 trials' default training recipe (Adam, the paper's adaptive batch rule from
+#: ``batch``, checkpoint 0.1 N^2); ``--lr``, ``--batch``, ``--max-batch`` and ``--schedule``
+#: change it (a trial's spec names only the settings that differ, so trials recorded before
+#: these options existed keep their identity).
+TABLE4_RECIPE: dict[str, Any] = {"lr": 3e-3, "batch": 64, "max_batch": 65536,
+                                 "schedule": "constant"}
+
 TABLE4_GRID = [(a, layers, nodes) for a in ("swish", "softsign") for layers in (3, 9, 27)
                for nodes in (8, 16, 32)]
 TABLE5_GRID = [(count, interval) for interval in (1, 5, 10, 20, 50) for count in (5, 10, 20, 50)]
@@ -97,6 +104,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="table4: only these linear-layer counts, of 3 9 27 (default all)")
     parser.add_argument("--nodes", nargs="+", type=int,
                         help="table4: only these widths, of 8 16 32 (default all)")
+    parser.add_argument("--lr", type=float, default=0.0,
+                        help=f"table4: Adam learning rate (0: the sweep's {TABLE4_RECIPE['lr']:g})")
+    parser.add_argument("--batch", type=int, default=0,
+                        help="table4: first batch of the adaptive schedule (0: the sweep's "
+                        f"{TABLE4_RECIPE['batch']}; the paper's Algorithm 1 starts at 16)")
+    parser.add_argument("--max-batch", type=int, default=0,
+                        help="table4: largest batch the adaptive schedule doubles to (0: the "
+                        f"sweep's {TABLE4_RECIPE['max_batch']})")
+    parser.add_argument("--schedule", choices=["constant", "cosine"], default="constant",
+                        help="table4: learning rate constant, or a cosine decay over the epochs "
+                        "or the time budget, whichever runs out first")
     parser.add_argument("--protocol", choices=["runs", "paper"], default="runs",
                         help="table4 scoring: runs (held-out runs, all their rows; also scored "
                         "on their collector rows) or paper (the paper's text: the collector's "
@@ -183,11 +201,16 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         torch.manual_seed(0)
         model = MLP(14, [nodes] * (layers - 1), act, init=spec.get("init", "torch"))
         model.set_normalisation(xtr, ytr)
-        cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=3e-3,
-                          batch=64, adaptive=True, seed=0)
+        r = {**TABLE4_RECIPE, **{k: spec[k] for k in TABLE4_RECIPE if k in spec}}
+        cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=r["lr"],
+                          batch=r["batch"], max_batch=r["max_batch"], schedule=r["schedule"],
+                          adaptive=True, seed=0)
         hist = fit(model, xtr, ytr, xva, yva, cfg, progress=False)
         path = table4_model(out, act, layers, nodes)
         weights.save_model(path, stage1=to_format(model), info={"sweep": spec}, force=True)
+        curve = path.with_name(path.stem + "-curve.json")
+        atomic_write_text(curve, json.dumps({"recipe": r, "rows": len(xtr),
+                                             "history": hist.to_dict()}) + "\n")
         est, eng = engine.stage1_rows(path, arrays["x_va"])
         err = est - arrays["y_va"]
         rmse = float(np.sqrt(np.mean(err ** 2)))
@@ -198,7 +221,8 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
                 "rmse_collector_n": rmse_c, "protocol": spec.get("protocol", "runs"),
                 "time_us": ns / 1000.0, "timing": how, "score_engine": eng,
                 "epochs": len(hist.epochs), "train_s": hist.seconds,
-                "wall_s": time.perf_counter() - t0, "model": str(path)}
+                "train_rows": len(xtr), "best_epoch": hist.best_epoch, "stopped": hist.stopped,
+                "wall_s": time.perf_counter() - t0, "model": str(path), "curve": str(curve)}
     from grf_train.bridge import (
         BridgeRecipe,
         contiguous_cuts,
@@ -359,11 +383,16 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         cells = _select(cells, args)
         if args.split != "contiguous":
             raise ValueError("sweep table4: --split is table5's; table4 takes --protocol")
+        recipe = table4_recipe(args)
         return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, "init": args.init,
-                 "protocol": args.protocol, **b} for a, lay, n in cells]
-    used = [f for f in ("activations", "layers", "nodes") if getattr(args, f)]
+                 "protocol": args.protocol, **b, **recipe} for a, lay, n in cells]
+    used = [f for f in ("activations", "layers", "nodes", "lr", "batch", "max_batch")
+            if getattr(args, f, None)]
+    if getattr(args, "schedule", "constant") != "constant":
+        used.append("schedule")
     if used:
-        raise ValueError(f"sweep table5: --{used[0]} selects Table 4 cells only")
+        raise ValueError(f"sweep table5: --{used[0].replace('_', '-')} is for Table 4 "
+                         "trials only")
     cells = TABLE5_GRID
     if args.tiny:
         cells = [(5, 1), (5, 5)]
@@ -371,6 +400,25 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         raise ValueError("sweep table5: --protocol is table4's; table5 takes --split")
     return [{"table": "table5", "count": c, "interval": i, "split": args.split, **b}
             for c, i in cells]
+
+
+def table4_recipe(args: argparse.Namespace) -> dict[str, Any]:
+    """The Table 4 recipe settings the options change from ``TABLE4_RECIPE`` (only those)."""
+    out: dict[str, Any] = {}
+    for key, flag in (("lr", "--lr"), ("batch", "--batch"), ("max_batch", "--max-batch")):
+        v = getattr(args, key, 0)
+        if not (v >= 0 and np.isfinite(v)):
+            raise ValueError(f"sweep table4 {flag} {v}: zero (the sweep's default) or positive")
+        if v and v != TABLE4_RECIPE[key]:
+            out[key] = v
+    schedule = getattr(args, "schedule", "constant")
+    if schedule != TABLE4_RECIPE["schedule"]:
+        out["schedule"] = schedule
+    batch = out.get("batch", TABLE4_RECIPE["batch"])
+    top = out.get("max_batch", TABLE4_RECIPE["max_batch"])
+    if top < batch:
+        raise ValueError(f"sweep table4 --max-batch {top}: at least the first batch ({batch})")
+    return out
 
 
 def _select(cells: list[tuple[str, int, int]],
@@ -466,7 +514,8 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
     if table == "table4":
         rows = sorted(rows, key=lambda r: (r["activation"], r["layers"], r["nodes"]))
         fields = ["activation", "layers", "nodes", "rmse_n", "rmse_collector_n", "protocol",
-                  "time_us", "timing", "epochs", "train_s", "paper_rmse_n", "paper_time_us"]
+                  "time_us", "timing", "epochs", "train_s", "paper_rmse_n", "paper_time_us",
+                  "train_rows", "best_epoch", "curve"]
         for r in rows:
             p = PAPER_TABLE4.get((r["activation"], r["layers"], r["nodes"]), {})
             r["paper_rmse_n"] = p.get("rmse", "")
