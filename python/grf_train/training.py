@@ -214,7 +214,8 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
         desc: str = "train", on_epoch: Callable[[int, MLP], None] | None = None,
         resume: dict | None = None, stage: str = "stage1",
         features: dict | None = None, prior: dict | None = None,
-        w_train: torch.Tensor | None = None, output_min: float | None = None) -> History:
+        w_train: torch.Tensor | None = None, output_min: float | None = None,
+        on_record: Callable[[dict], None] | None = None) -> History:
     """Train ``model`` in place; on return it holds the best-validation weights.
 
     Normalisation must be set on the model beforehand. The loss is the MSE of the normalised
@@ -226,7 +227,8 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
     after an interrupt; the rest resumes training (``resume``). With a stage-1 ``prior`` spec
     (``grf_train.prior``), ``y_*`` are the residuals the network learns and the checkpoint
     records the spec, so the exported model adds the prior back; ``output_min`` (N) is recorded
-    likewise as the stage's output floor (training ignores it).
+    likewise as the stage's output floor (training ignores it). ``on_record`` receives each
+    epoch's record (the entry of ``History.epochs``) as it is made: a live learning curve.
     """
     cfg.check()
     n = len(x_train)
@@ -275,6 +277,8 @@ def fit(model: MLP, x_train: torch.Tensor, y_train: torch.Tensor,
                   prior, output_min)
         if on_epoch is not None:
             on_epoch(epoch, model)
+        if on_record is not None:
+            on_record(rec)
         stop = _stop_reason(cfg, hist, epoch, hist.seconds)
         if stop is not None:
             hist.stopped = stop

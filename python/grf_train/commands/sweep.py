@@ -205,8 +205,15 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=r["lr"],
                           batch=r["batch"], max_batch=r["max_batch"], schedule=r["schedule"],
                           adaptive=True, seed=0)
-        hist = fit(model, xtr, ytr, xva, yva, cfg, progress=False)
         path = table4_model(out, act, layers, nodes)
+        live = path.with_name(path.stem + "-curve.jsonl")
+        live.unlink(missing_ok=True)
+
+        def record(rec: dict) -> None:
+            with live.open("a") as f:  # the curve so far, one epoch a line (a long trial)
+                f.write(json.dumps(rec) + "\n")
+
+        hist = fit(model, xtr, ytr, xva, yva, cfg, progress=False, on_record=record)
         weights.save_model(path, stage1=to_format(model), info={"sweep": spec}, force=True)
         curve = path.with_name(path.stem + "-curve.json")
         atomic_write_text(curve, json.dumps({"recipe": r, "rows": len(xtr),
