@@ -333,6 +333,16 @@ def read_table4(out: Path) -> tuple[list[dict], str]:
     return rows, (wall[-1] + "\n") if wall else ""
 
 
+def paper_split(collector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's protocol as its text reads: of the feature rows the collector keeps
+    (``collector``, one bool per row), 10 % at random for validation (seed 0), the rest for
+    training. Returns the training and validation row indices, each sorted."""
+    keep = np.flatnonzero(collector)
+    perm = np.random.default_rng(0).permutation(len(keep))
+    n_va = max(1, int(round(paper.VALID_FRACTION * len(keep))))
+    return np.sort(keep[perm[n_va:]]), np.sort(keep[perm[:n_va]])
+
+
 def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray], Path]:
     """Load and featurise the data once; also saved as ``DIR/<table>-data.npz``."""
     if args.table == "table4":
@@ -359,12 +369,7 @@ def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray],
         x, y, r = np.concatenate(xs), np.concatenate(ys), np.concatenate(rs)
         c = np.concatenate(cs)
         if args.protocol == "paper":
-            # The paper's protocol as its text reads: the collector's rows only, 10 % of them
-            # at random for validation.
-            keep = np.flatnonzero(c)
-            perm = np.random.default_rng(0).permutation(len(keep))
-            n_va = max(1, int(round(paper.VALID_FRACTION * len(keep))))
-            i_va, i_tr = np.sort(keep[perm[:n_va]]), np.sort(keep[perm[n_va:]])
+            i_tr, i_va = paper_split(c)
         else:
             i_tr, i_va, _ = split(r, paper.VALID_FRACTION, 0)
         arrays = {"x_tr": x[i_tr], "y_tr": y[i_tr], "x_va": x[i_va], "y_va": y[i_va],

@@ -11,7 +11,9 @@ then writes ``docs/results.md`` with the figures copied to ``docs/results/``:
 4. the paper's tables beside ours (``grf_train.results.paper_tables``), one section each:
    ``table4``: the Table 4 sweep scored on held-out runs (all rows and their collector rows)
    and again on the paper's protocol (``sweep table4 --protocol paper``: collector rows, 10 %
-   of them at random for validation); ``table5``: the Table 5 sweep on the contiguous split
+   of them at random for validation), and model 15 alone on that protocol with Algorithm 1
+   for ``--model15-seconds`` (``grf_train.results.model15``: its learning curve, where its
+   error lives, the label's own floor); ``table5``: the Table 5 sweep on the contiguous split
    and on a random row split (``sweep table5 --split random``); ``table6``: the stand-in
    robot (``grf_train.results.table6``: ``leg-driver run --sim --fast`` logs with undeclared
    effects, stage 1 on the nominal simulator, the bridge, the SMO, the momentum observer and
@@ -43,6 +45,7 @@ from pathlib import Path
 from grf_train import paper
 from grf_train.atomic import write_text as write_text_atomic
 from grf_train.chatter import pd_chatter_note
+from grf_train.results import model15
 from grf_train.results.checks import error_budget, gate_check, static_check
 from grf_train.results.paper_tables import table4_section, table5_section, table6_section
 from grf_train.results.paths import ROOT, SHARED, SIM2REAL
@@ -92,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="Table 4 training budget per model, s (0: the profile's)")
     p.add_argument("--table4-epochs", type=int, default=0,
                    help="Table 4 epochs per model (0: the profile's)")
+    p.add_argument("--model15-seconds", type=float, default=model15.SECONDS,
+                   help="Table 4: model 15 (swish 9 x 32) alone on the paper's protocol with "
+                   "Algorithm 1, all training rows, for this many seconds of training (0: "
+                   "leave the step out)")
     p.add_argument("--table5-epochs", type=int, default=0,
                    help="Table 5 epochs per cell (0: the sweep's default recipe)")
     p.add_argument("--table6-seconds", type=float, default=60.0,
@@ -277,8 +284,26 @@ def paper_sections(args: argparse.Namespace, work: Path, names: tuple[str, ...]
         runs = _sweep(args, sdir, "table4", ["sweep", "table4", "--data", str(sim), *opts], sim)
         pap = _sweep(args, sdir / "paper", "table4",
                      ["sweep", "table4", "--data", str(sim), "--protocol", "paper", *opts], sim)
-        out["table4"] = table4_section(pap, runs, caption)
+        long_row, long_text = model15_step(args, sdir / "paper-model15", sim)
+        out["table4"] = table4_section(pap, runs, caption, long_row, long_text)
     return {k: out[k] for k in PAPER_SECTIONS if k in out}
+
+
+def model15_step(args: argparse.Namespace, out: Path, sim: Path) -> tuple[dict | None, str]:
+    """Table 4's model 15 alone on the paper's protocol for ``--model15-seconds`` (a one-cell
+    sweep, reused like the others), scored by row class, with the label's floor; its sweep row
+    and markdown (``None, ""`` when the step is left out)."""
+    if not args.model15_seconds > 0:
+        return None, ""
+    rows = _sweep(args, out, "table4", model15.argv(sim, args.model15_seconds, args.samples), sim)
+    row = rows[0] if rows else None
+    if row is None:
+        return None, model15.section(None, [], None, None, args.model15_seconds)
+    path = Path(row["model"])
+    parts = model15.breakdown(path, sim, args.robot) if path.is_file() else None
+    text = model15.section(row, model15.read_curve(row), parts,
+                           model15.label_floor(sim, args.robot), args.model15_seconds)
+    return row, text
 
 
 def regenerate_only(args: argparse.Namespace) -> int:

@@ -78,11 +78,13 @@ TREND_LABELS = {"swish_under_softsign": "swish under softsign (per layers x node
 
 
 def table4_section(paper_rows: list[dict] | None, runs_rows: list[dict] | None,
-                   caption: str) -> str:
+                   caption: str, long_row: dict | None = None, long_text: str = "") -> str:
     """Markdown: Table 4 with the paper's RMSE and time beside ours on the paper's protocol
     (``paper_rows``: collector rows, random 10 % row split) and on held-out runs
     (``runs_rows``: all rows, and their collector rows), our time per estimate, the trend
-    checks and a three-line summary. ``caption`` says how ours were trained."""
+    checks and a three-line summary. ``caption`` says how ours were trained; ``long_row`` is
+    the chosen model trained alone for longer on the paper's protocol (a sweep row) and
+    ``long_text`` its markdown (:mod:`grf_train.results.model15`), set after the table."""
     ours_p = _by_cell(paper_rows)
     ours_r = _by_cell(runs_rows)
     ours_rc = _by_cell(runs_rows, "rmse_collector_n")
@@ -117,18 +119,30 @@ def table4_section(paper_rows: list[dict] | None, runs_rows: list[dict] | None,
         out.append(f"| {label} | {theirs[k][0]} of {theirs[k][1]} | "
                    f"{mine[k][0]} of {mine[k][1]} |")
     done = [int(_num(e)) for e in epochs.values() if math.isfinite(_num(e))]
+    if long_text:
+        out += ["", long_text.rstrip("\n")]
+    long_rmse = _num(long_row.get("rmse_n")) if long_row else float("nan")
     out += ["", *table4_summary(ours_p, ours_r, times, theirs, mine, far,
-                                max(done) if done else None), ""]
+                                max(done) if done else None, long_rmse), ""]
     return "\n".join(out) + "\n"
 
 
 def table4_summary(ours_p: dict, ours_r: dict, times: dict, theirs: dict, mine: dict,
-                   far: list[tuple[int, float]], epochs: int | None = None) -> list[str]:
-    """The three summary lines of Table 4 (markdown list items)."""
+                   far: list[tuple[int, float]], epochs: int | None = None,
+                   long_rmse: float = float("nan")) -> list[str]:
+    """The three summary lines of Table 4 (markdown list items); ``long_rmse`` (N) is the
+    chosen model trained alone for longer on the paper's protocol (NaN: not run)."""
     chosen = next(r for r in paper.TABLE4 if r.model == paper.CHOSEN_MODEL)
     cell = (chosen.activation, chosen.layers, chosen.nodes)
     p, a = ours_p.get(cell, float("nan")), ours_r.get(cell, float("nan"))
-    if math.isfinite(p):
+    if math.isfinite(long_rmse):
+        ratio = long_rmse / chosen.rmse
+        verdict = "within" if ratio <= FAR_FACTOR else "not within"
+        line1 = (f"- Model {chosen.model} on the paper's protocol, trained alone for longer: "
+                 f"{long_rmse:.3g} N against the paper's {paper.printed(chosen.rmse)} N "
+                 f"({_times(ratio)}, {verdict} 10x); in the sweep's budget {_fmt(p, '.3g')} N, "
+                 f"on all rows of held-out runs {_fmt(a, '.3g')} N.")
+    elif math.isfinite(p):
         ratio = p / chosen.rmse
         verdict = "within" if ratio <= FAR_FACTOR else "not within"
         line1 = (f"- Model {chosen.model} on the paper's protocol: {p:.3g} N against the "
