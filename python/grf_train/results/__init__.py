@@ -299,7 +299,9 @@ def model15_step(args: argparse.Namespace, out: Path, sim: Path) -> tuple[dict |
     row = rows[0] if rows else None
     if row is None:
         return None, model15.section(None, [], None, None, args.model15_seconds)
-    path = Path(row["model"])
+    from grf_train.commands.sweep import table4_model
+
+    path = table4_model(out, *model15.CELL)
     parts = model15.breakdown(path, sim, args.robot) if path.is_file() else None
     text = model15.section(row, model15.read_curve(row), parts,
                            model15.label_floor(sim, args.robot), args.model15_seconds)
