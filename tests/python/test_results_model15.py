@@ -108,6 +108,16 @@ def test_section_says_how_far_from_the_paper_and_what_more_budget_would_take() -
     assert "within 10x" in near and "not within" not in near and "doublings" not in near
     assert "no network fits below it" in near
     assert model15.section(None, [], None, None, 60.0).endswith("Not run.\n")
+    theirs = model15.section(_row(0.001), [], None, None, 60.0, {"valid2": 0.0025})
+    assert "valid2 0.0025 N (62x their Table 4 figure)" in theirs
+
+
+def test_the_authors_network_scores_as_their_readme_says() -> None:
+    peer = Path(__file__).resolve().parents[2].parent / "shared" / "peer"
+    if not (peer / "author-stage1-model1.pt").is_file():
+        pytest.skip("the authors' network is not present")
+    got = model15.authors_network(peer)
+    assert round(got["valid1"], 4) == 0.0006 and round(got["valid2"], 4) == 0.0025
 
 
 def test_table4_summary_takes_the_long_run_when_there_is_one() -> None:

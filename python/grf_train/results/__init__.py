@@ -304,7 +304,8 @@ def model15_step(args: argparse.Namespace, out: Path, sim: Path) -> tuple[dict |
     path = table4_model(out, *model15.CELL)
     parts = model15.breakdown(path, sim, args.robot) if path.is_file() else None
     text = model15.section(row, model15.read_curve(row), parts,
-                           model15.label_floor(sim, args.robot), args.model15_seconds)
+                           model15.label_floor(sim, args.robot), args.model15_seconds,
+                           model15.authors_network(SHARED / "peer"))
     return row, text
 
 

@@ -150,8 +150,32 @@ def label_floor(sim: Path, robot: str) -> dict:
     return out
 
 
+def authors_network(peer: Path) -> dict[str, float]:
+    """The authors' own trained stage-1 network (``peer/author-stage1-model1.pt``, their 9 x 32
+    swish) on their RaiSim validation sets (``raisim-valid1/2.csv`` in ``peer``): RMSE (N) by
+    set name, float64; the sets that are missing are left out."""
+    import torch
+
+    from grf_train.data import read_raisim
+    from grf_train.weights import convert_torchscript
+
+    pt = peer / "author-stage1-model1.pt"
+    if not pt.is_file():
+        return {}
+    net = convert_torchscript(pt).double().eval()
+    out = {}
+    for name in ("valid1", "valid2"):
+        csv = peer / f"raisim-{name}.csv"
+        if csv.is_file():
+            x, y = read_raisim(csv)
+            with torch.no_grad():
+                est = net(torch.tensor(x, dtype=torch.float64)).numpy().reshape(-1)
+            out[name] = float(np.sqrt(np.mean((est - y) ** 2)))
+    return out
+
+
 def section(row: dict | None, curve: list[dict], parts: dict | None, floor: dict | None,
-            budget_s: float) -> str:
+            budget_s: float, authors: dict[str, float] | None = None) -> str:
     """Markdown: the long run beside the paper's figure, its learning curve, where its error
     lives and the label's floor."""
     chosen = next(r for r in paper.TABLE4 if r.model == paper.CHOSEN_MODEL)
@@ -218,4 +242,11 @@ def section(row: dict | None, curve: list[dict], parts: dict | None, floor: dict
                 + ("Neither stops a network at 10x of the paper's figure."
                    if max(floor["noise"], floor["f32_spacing"]) < 10 * chosen.rmse else
                    "That is above 10x of the paper's figure: no network fits below it.")]
+    if authors:
+        out += ["", "For scale, the authors' own trained network of this shape "
+                    "(`../shared/peer/author-stage1-model1.pt`) on their RaiSim validation sets: "
+                + ", ".join(f"{k} {v:.2g} N ({v / chosen.rmse:,.0f}x their Table 4 figure)"
+                            for k, v in authors.items())
+                + " (valid1 nearly static, valid2 moving; whole runs, not rows drawn at random "
+                  "among the training rows)."]
     return "\n".join(out) + "\n"
