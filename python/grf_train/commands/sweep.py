@@ -63,6 +63,13 @@ PAPER_TABLE4 = {(r.activation, r.layers, r.nodes):
 PAPER_TABLE5 = {(count, interval): {"mse": paper.printed(mse)}
                 for (interval, count), mse in paper.TABLE5.items()}
 
+#: The Table 4 trials' default training recipe (Adam, the paper's adaptive batch rule from
+#: ``batch``, checkpoint 0.1 N^2); ``--lr``, ``--batch``, ``--max-batch`` and ``--schedule``
+#: change it (a trial's spec names only the settings that differ, so trials recorded before
+#: these options existed keep their identity).
+TABLE4_RECIPE: dict[str, Any] = {"lr": 3e-3, "batch": 64, "max_batch": 65536,
+                                 "schedule": "constant"}
+
 TABLE4_GRID = [(a, layers, nodes) for a in ("swish", "softsign") for layers in (3, 9, 27)
                for nodes in (8, 16, 32)]
 TABLE5_GRID = [(count, interval) for interval in (1, 5, 10, 20, 50) for count in (5, 10, 20, 50)]
@@ -97,6 +104,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="table4: only these linear-layer counts, of 3 9 27 (default all)")
     parser.add_argument("--nodes", nargs="+", type=int,
                         help="table4: only these widths, of 8 16 32 (default all)")
+    parser.add_argument("--lr", type=float, default=0.0,
+                        help=f"table4: Adam learning rate (0: the sweep's {TABLE4_RECIPE['lr']:g})")
+    parser.add_argument("--batch", type=int, default=0,
+                        help="table4: first batch of the adaptive schedule (0: the sweep's "
+                        f"{TABLE4_RECIPE['batch']}; the paper's Algorithm 1 starts at 16)")
+    parser.add_argument("--max-batch", type=int, default=0,
+                        help="table4: largest batch the adaptive schedule doubles to (0: the "
+                        f"sweep's {TABLE4_RECIPE['max_batch']})")
+    parser.add_argument("--schedule", choices=["constant", "cosine"], default="constant",
+                        help="table4: learning rate constant, or a cosine decay over the epochs "
+                        "or the time budget, whichever runs out first")
     parser.add_argument("--protocol", choices=["runs", "paper"], default="runs",
                         help="table4 scoring: runs (held-out runs, all their rows; also scored "
                         "on their collector rows) or paper (the paper's text: the collector's "
@@ -183,11 +201,23 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
         torch.manual_seed(0)
         model = MLP(14, [nodes] * (layers - 1), act, init=spec.get("init", "torch"))
         model.set_normalisation(xtr, ytr)
-        cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=3e-3,
-                          batch=64, adaptive=True, seed=0)
-        hist = fit(model, xtr, ytr, xva, yva, cfg, progress=False)
+        r = {**TABLE4_RECIPE, **{k: spec[k] for k in TABLE4_RECIPE if k in spec}}
+        cfg = TrainConfig(epochs=spec["epochs"], max_seconds=spec["max_seconds"], lr=r["lr"],
+                          batch=r["batch"], max_batch=r["max_batch"], schedule=r["schedule"],
+                          adaptive=True, seed=0)
         path = table4_model(out, act, layers, nodes)
+        live = path.with_name(path.stem + "-curve.jsonl")
+        live.unlink(missing_ok=True)
+
+        def record(rec: dict) -> None:
+            with live.open("a") as f:  # the curve so far, one epoch a line (a long trial)
+                f.write(json.dumps(rec) + "\n")
+
+        hist = fit(model, xtr, ytr, xva, yva, cfg, progress=False, on_record=record)
         weights.save_model(path, stage1=to_format(model), info={"sweep": spec}, force=True)
+        curve = path.with_name(path.stem + "-curve.json")
+        atomic_write_text(curve, json.dumps({"recipe": r, "rows": len(xtr),
+                                             "history": hist.to_dict()}) + "\n")
         est, eng = engine.stage1_rows(path, arrays["x_va"])
         err = est - arrays["y_va"]
         rmse = float(np.sqrt(np.mean(err ** 2)))
@@ -198,7 +228,8 @@ def run_trial(spec: dict[str, Any], data: Any) -> dict[str, Any]:
                 "rmse_collector_n": rmse_c, "protocol": spec.get("protocol", "runs"),
                 "time_us": ns / 1000.0, "timing": how, "score_engine": eng,
                 "epochs": len(hist.epochs), "train_s": hist.seconds,
-                "wall_s": time.perf_counter() - t0, "model": str(path)}
+                "train_rows": len(xtr), "best_epoch": hist.best_epoch, "stopped": hist.stopped,
+                "wall_s": time.perf_counter() - t0, "model": str(path), "curve": str(curve)}
     from grf_train.bridge import (
         BridgeRecipe,
         contiguous_cuts,
@@ -302,6 +333,16 @@ def read_table4(out: Path) -> tuple[list[dict], str]:
     return rows, (wall[-1] + "\n") if wall else ""
 
 
+def paper_split(collector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's protocol as its text reads: of the feature rows the collector keeps
+    (``collector``, one bool per row), 10 % at random for validation (seed 0), the rest for
+    training. Returns the training and validation row indices, each sorted."""
+    keep = np.flatnonzero(collector)
+    perm = np.random.default_rng(0).permutation(len(keep))
+    n_va = max(1, int(round(paper.VALID_FRACTION * len(keep))))
+    return np.sort(keep[perm[n_va:]]), np.sort(keep[perm[:n_va]])
+
+
 def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray], Path]:
     """Load and featurise the data once; also saved as ``DIR/<table>-data.npz``."""
     if args.table == "table4":
@@ -328,12 +369,7 @@ def prepare(args: argparse.Namespace, out: Path) -> tuple[dict[str, np.ndarray],
         x, y, r = np.concatenate(xs), np.concatenate(ys), np.concatenate(rs)
         c = np.concatenate(cs)
         if args.protocol == "paper":
-            # The paper's protocol as its text reads: the collector's rows only, 10 % of them
-            # at random for validation.
-            keep = np.flatnonzero(c)
-            perm = np.random.default_rng(0).permutation(len(keep))
-            n_va = max(1, int(round(paper.VALID_FRACTION * len(keep))))
-            i_va, i_tr = np.sort(keep[perm[:n_va]]), np.sort(keep[perm[n_va:]])
+            i_tr, i_va = paper_split(c)
         else:
             i_tr, i_va, _ = split(r, paper.VALID_FRACTION, 0)
         arrays = {"x_tr": x[i_tr], "y_tr": y[i_tr], "x_va": x[i_va], "y_va": y[i_va],
@@ -359,11 +395,16 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         cells = _select(cells, args)
         if args.split != "contiguous":
             raise ValueError("sweep table4: --split is table5's; table4 takes --protocol")
+        recipe = table4_recipe(args)
         return [{"table": "table4", "activation": a, "layers": lay, "nodes": n, "init": args.init,
-                 "protocol": args.protocol, **b} for a, lay, n in cells]
-    used = [f for f in ("activations", "layers", "nodes") if getattr(args, f)]
+                 "protocol": args.protocol, **b, **recipe} for a, lay, n in cells]
+    used = [f for f in ("activations", "layers", "nodes", "lr", "batch", "max_batch")
+            if getattr(args, f, None)]
+    if getattr(args, "schedule", "constant") != "constant":
+        used.append("schedule")
     if used:
-        raise ValueError(f"sweep table5: --{used[0]} selects Table 4 cells only")
+        raise ValueError(f"sweep table5: --{used[0].replace('_', '-')} is for Table 4 "
+                         "trials only")
     cells = TABLE5_GRID
     if args.tiny:
         cells = [(5, 1), (5, 5)]
@@ -371,6 +412,25 @@ def grid(args: argparse.Namespace) -> list[dict[str, Any]]:
         raise ValueError("sweep table5: --protocol is table4's; table5 takes --split")
     return [{"table": "table5", "count": c, "interval": i, "split": args.split, **b}
             for c, i in cells]
+
+
+def table4_recipe(args: argparse.Namespace) -> dict[str, Any]:
+    """The Table 4 recipe settings the options change from ``TABLE4_RECIPE`` (only those)."""
+    out: dict[str, Any] = {}
+    for key, flag in (("lr", "--lr"), ("batch", "--batch"), ("max_batch", "--max-batch")):
+        v = getattr(args, key, 0)
+        if not (v >= 0 and np.isfinite(v)):
+            raise ValueError(f"sweep table4 {flag} {v}: zero (the sweep's default) or positive")
+        if v and v != TABLE4_RECIPE[key]:
+            out[key] = v
+    schedule = getattr(args, "schedule", "constant")
+    if schedule != TABLE4_RECIPE["schedule"]:
+        out["schedule"] = schedule
+    batch = out.get("batch", TABLE4_RECIPE["batch"])
+    top = out.get("max_batch", TABLE4_RECIPE["max_batch"])
+    if top < batch:
+        raise ValueError(f"sweep table4 --max-batch {top}: at least the first batch ({batch})")
+    return out
 
 
 def _select(cells: list[tuple[str, int, int]],
@@ -466,7 +526,8 @@ def tables(table: str, rows: list[dict]) -> tuple[str, str]:
     if table == "table4":
         rows = sorted(rows, key=lambda r: (r["activation"], r["layers"], r["nodes"]))
         fields = ["activation", "layers", "nodes", "rmse_n", "rmse_collector_n", "protocol",
-                  "time_us", "timing", "epochs", "train_s", "paper_rmse_n", "paper_time_us"]
+                  "time_us", "timing", "epochs", "train_s", "paper_rmse_n", "paper_time_us",
+                  "train_rows", "best_epoch", "curve"]
         for r in rows:
             p = PAPER_TABLE4.get((r["activation"], r["layers"], r["nodes"]), {})
             r["paper_rmse_n"] = p.get("rmse", "")
