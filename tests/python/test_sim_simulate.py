@@ -78,6 +78,13 @@ def test_simulate_writes_out_itself_and_checks_it_first(robot: object, tmp_path:
         grf_rs.simulate(robot, "random", 4000, 9, out=str(tmp_path / "x.parquet"))
     again = grf_rs.simulate(robot, "random", 4000, 9, out=str(out), overwrite=True)
     assert again["grf"].tobytes() == cols["grf"].tobytes()
+    # The .npz written run by run while simulating is the file write_log makes of the columns.
+    grf_rs.write_log(str(tmp_path / "whole.npz"), cols)
+    assert out.read_bytes() == (tmp_path / "whole.npz").read_bytes()
+    # A folder that cannot be made is refused before simulating; no temporary file is left.
+    with pytest.raises(OSError):
+        grf_rs.simulate(robot, "random", 4000, 9, out=str(out / "inside.npz"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["direct.npz", "whole.npz"]
 
 
 def test_cli_checks_the_output_before_simulating(tmp_path: Path,

@@ -13,8 +13,9 @@
 //!   callable, is called with the rows of the runs finished since its last call (for progress
 //!   bars); Ctrl-C (or an exception from `progress`) stops the simulation and is raised.
 //!   `out=PATH` (`.csv` or `.npz`) also writes the log there, atomically as `write_log` does,
-//!   straight from the simulated columns; its format, and that it does not exist unless
-//!   `overwrite=True`, are checked before simulating.
+//!   straight from the simulated columns (an `.npz` while simulating: each run as it finishes);
+//!   its format, that it does not exist unless `overwrite=True` and (`.npz`) that its folder
+//!   can be written are checked before simulating.
 //!   `joint_margin` (rad) plans a set's motions for joints that stay that far off their stops
 //!   (`leg_sim::trajectory_set_within`); the simulated robot keeps its stops.
 //!   The GIL is released while simulating; the columns move into numpy without a copy.
@@ -31,6 +32,7 @@
 //! - `trajectory_set(robot, name, samples, seed=0, joint_margin=0.0)` -> the set's trajectories
 //!   as dicts.
 
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
@@ -213,7 +215,9 @@ fn prepare(
 /// Simulate `plan` on a thread of its own (rayon's workers under it) with the GIL released;
 /// meanwhile this thread wakes every [`POLL`] to call `progress(rows)` with the rows of the runs
 /// finished since its last call and to let Python handle signals: an exception from either
-/// (Ctrl-C's `KeyboardInterrupt`) stops the simulation and is raised.
+/// (Ctrl-C's `KeyboardInterrupt`) stops the simulation and is raised. With `stream`, each run's
+/// rows are written to it as the run finishes (at their place in `plan`'s rows); a write error
+/// stops the simulation and is raised.
 fn run_planned(
     py: Python<'_>,
     robot: &Robot,
@@ -221,15 +225,18 @@ fn run_planned(
     plan: &[PlannedRun],
     seed: u64,
     progress: Option<&Bound<'_, PyAny>>,
+    stream: Option<&leg_log::NpzStream>,
 ) -> PyResult<leg_sim::RunData> {
     let rows_done = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let mut raised: Option<PyErr> = None;
+    let write_error: Mutex<Option<leg_log::LogError>> = Mutex::new(None);
+    let first_row = plan.first().map_or(0, |p| p.row0);
     let over = AtomicBool::new(false);
     let waiting = std::thread::current();
     let result = std::thread::scope(|scope| {
         let sim = scope.spawn(|| {
-            let out = leg_sim::simulate_planned_batched(
+            let out = leg_sim::simulate_planned_streamed(
                 robot,
                 trajectories,
                 plan,
@@ -237,8 +244,16 @@ fn run_planned(
                 &SimOptions::default(),
                 leg_sim::BATCH_LEGS,
                 &stop,
-                |n| {
-                    rows_done.fetch_add(n, Ordering::Relaxed);
+                |run, rows| {
+                    if let Some(stream) = stream {
+                        let columns: Vec<&[f64]> = rows.columns.iter().map(Vec::as_slice).collect();
+                        if let Err(e) = stream.write_rows(run.row0 - first_row, &columns) {
+                            let mut slot = write_error.lock().unwrap_or_else(|p| p.into_inner());
+                            slot.get_or_insert(e);
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                    }
+                    rows_done.fetch_add(rows.len(), Ordering::Relaxed);
                 },
             );
             over.store(true, Ordering::Release);
@@ -274,6 +289,9 @@ fn run_planned(
     if let Some(e) = raised {
         return Err(e);
     }
+    if let Some(e) = write_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(crate::log::log_err(e));
+    }
     match result {
         Ok(r) => r.map_err(sim_err),
         Err(_) => Err(PyRuntimeError::new_err("the simulation thread panicked")),
@@ -301,15 +319,19 @@ fn simulate<'py>(
     out: Option<std::path::PathBuf>,
     overwrite: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if let Some(path) = &out {
+    let format = match &out {
         // What the writer would refuse after the work, refused before it.
-        leg_log::Format::of(path).map_err(crate::log::log_err)?;
-        if !overwrite && path.exists() {
-            return Err(crate::log::log_err(leg_log::LogError::Exists {
-                path: path.display().to_string(),
-            }));
+        Some(path) => {
+            let format = leg_log::Format::of(path).map_err(crate::log::log_err)?;
+            if !overwrite && path.exists() {
+                return Err(crate::log::log_err(leg_log::LogError::Exists {
+                    path: path.display().to_string(),
+                }));
+            }
+            Some(format)
         }
-    }
+        None => None,
+    };
     let (r, trajectories, plan) = prepare(robot, trajectory, samples, seed, effects, joint_margin)?;
     let slice = match runs {
         None => &plan[..],
@@ -321,7 +343,39 @@ fn simulate<'py>(
             )));
         }
     };
-    let data = run_planned(py, &r, &trajectories, slice, seed, progress)?;
+    // An .npz is written while the runs are simulated: its layout is known from the plan. Its
+    // temporary file is created here, before the work (a folder that cannot be written fails
+    // now).
+    let rows: usize = slice.iter().map(|p| p.rows).sum();
+    let stream = match (&out, format) {
+        (Some(path), Some(leg_log::Format::Npz))
+            if rows > 0 && leg_log::NpzStream::fits(&leg_sim::COLUMNS, rows) =>
+        {
+            Some(
+                leg_log::NpzStream::create(path, &leg_sim::COLUMNS, rows, overwrite)
+                    .map_err(crate::log::log_err)?,
+            )
+        }
+        _ => None,
+    };
+    let data = run_planned(
+        py,
+        &r,
+        &trajectories,
+        slice,
+        seed,
+        progress,
+        stream.as_ref(),
+    )?;
+    if let Some(stream) = stream {
+        py.detach(move || stream.finish())
+            .map_err(crate::log::log_err)?;
+        let d = PyDict::new(py);
+        for (name, values) in leg_sim::COLUMNS.iter().zip(data.columns) {
+            d.set_item(*name, PyArray1::from_vec(py, values))?;
+        }
+        return Ok(d);
+    }
     let Some(path) = out else {
         let d = PyDict::new(py);
         for (name, values) in leg_sim::COLUMNS.iter().zip(data.columns) {

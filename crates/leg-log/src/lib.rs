@@ -31,6 +31,8 @@ use thiserror::Error;
 
 mod npz;
 
+pub use npz::NpzStream;
+
 /// The required columns, in their canonical order.
 pub const REQUIRED: [&str; 8] = ["t", "q1", "q2", "dq1", "dq2", "tau1", "tau2", "grf"];
 
@@ -601,60 +603,106 @@ pub fn write(path: impl AsRef<Path>, log: &Log, overwrite: bool) -> Result<(), L
         )));
     }
     log.check_cells(&shown)?;
-    if !overwrite && path.exists() {
-        return Err(LogError::Exists { path: shown });
-    }
-    let io = |source| LogError::Io {
-        path: shown.clone(),
-        source,
-    };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let file_name = path
-        .file_name()
-        .map(|f| f.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "log".into());
-    let tmp = dir.join(format!(
-        ".{file_name}.tmp-{}-{}",
-        std::process::id(),
-        TMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let guard = TmpGuard(tmp.clone());
-    let file = File::options()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .map_err(io)?;
+    let (staged, file) = Staged::create(path, overwrite)?;
     let file = match format {
         Format::Csv => {
-            write_csv_to(&file, log).map_err(io)?;
+            write_csv_to(&file, log).map_err(|e| staged.io(e))?;
             file
         }
         Format::Npz => npz::write(file, log, &shown)?,
     };
-    file.sync_all().map_err(io)?;
-    drop(file);
-    if overwrite {
-        std::fs::rename(&tmp, path).map_err(io)?;
-    } else {
-        // A hard link fails if the destination appeared meanwhile: no silent replacement.
-        match std::fs::hard_link(&tmp, path) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                return Err(LogError::Exists { path: shown });
-            }
-            Err(_) => {
-                if path.exists() {
-                    return Err(LogError::Exists { path: shown });
-                }
-                std::fs::rename(&tmp, path).map_err(io)?;
-            }
+    staged.commit(file)
+}
+
+/// A file being written beside its destination: a temporary file in the destination's
+/// directory (removed when dropped) that [`Staged::commit`] makes durable and moves into place.
+pub(crate) struct Staged {
+    path: PathBuf,
+    shown: String,
+    overwrite: bool,
+    guard: TmpGuard,
+}
+
+impl Staged {
+    /// The temporary file for `path`, created empty and open for writing; an existing `path` is
+    /// an error unless `overwrite`.
+    pub(crate) fn create(path: &Path, overwrite: bool) -> Result<(Self, File), LogError> {
+        let shown = path.display().to_string();
+        if !overwrite && path.exists() {
+            return Err(LogError::Exists { path: shown });
+        }
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let file_name = path
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "log".into());
+        let tmp = dir.join(format!(
+            ".{file_name}.tmp-{}-{}",
+            std::process::id(),
+            TMP_COUNTER.fetch_add(1, Ordering::Relaxed)
+        ));
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(|source| LogError::Io {
+                path: shown.clone(),
+                source,
+            })?;
+        let staged = Self {
+            path: path.to_path_buf(),
+            shown,
+            overwrite,
+            guard: TmpGuard(tmp),
+        };
+        Ok((staged, file))
+    }
+
+    /// The destination as errors show it.
+    pub(crate) fn shown(&self) -> &str {
+        &self.shown
+    }
+
+    /// An I/O error on this file, naming the destination.
+    pub(crate) fn io(&self, source: std::io::Error) -> LogError {
+        LogError::Io {
+            path: self.shown.clone(),
+            source,
         }
     }
-    drop(guard);
-    Ok(())
+
+    /// Flush `file` (the temporary file, written) to the disk and move it to the destination;
+    /// without `overwrite`, a destination that appeared meanwhile is left as it is.
+    pub(crate) fn commit(self, file: File) -> Result<(), LogError> {
+        file.sync_all().map_err(|e| self.io(e))?;
+        drop(file);
+        let (tmp, path) = (&self.guard.0, &self.path);
+        if self.overwrite {
+            std::fs::rename(tmp, path).map_err(|e| self.io(e))?;
+        } else {
+            // A hard link fails if the destination appeared meanwhile: no silent replacement.
+            match std::fs::hard_link(tmp, path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    return Err(LogError::Exists {
+                        path: self.shown.clone(),
+                    });
+                }
+                Err(_) => {
+                    if path.exists() {
+                        return Err(LogError::Exists {
+                            path: self.shown.clone(),
+                        });
+                    }
+                    std::fs::rename(tmp, path).map_err(|e| self.io(e))?;
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Removes the temporary file when dropped (after a rename it is already gone).

@@ -39,7 +39,7 @@ pub use plant::{LIFT_CLEARANCE, Plant, PlantBatch, PlantConfig, PlantState};
 pub use run::{
     BATCH_LEGS, COLUMNS, PlannedRun, RunData, SimOptions, plan_dataset, reference_into,
     reference_rate, run_seed, simulate_dataset, simulate_dataset_with, simulate_planned,
-    simulate_planned_batched, simulate_reference, simulate_run,
+    simulate_planned_batched, simulate_planned_streamed, simulate_reference, simulate_run,
 };
 pub use sensors::{Measured, Sensors};
 pub use sets::{SET_NAMES, trajectory_set, trajectory_set_within};

@@ -512,6 +512,34 @@ pub fn simulate_planned_batched(
     stop: &AtomicBool,
     progress: impl Fn(usize) + Sync,
 ) -> Result<RunData, SimError> {
+    simulate_planned_streamed(
+        robot,
+        trajectories,
+        plan,
+        seed,
+        options,
+        legs,
+        stop,
+        |_, rows| progress(rows.len()),
+    )
+}
+
+/// [`simulate_planned_batched`] that also hands each run's rows to `finished(run, rows)` as
+/// soon as the run is done (called from the worker threads, in completion order, each run
+/// once; `run.row0` places the rows in the dataset): a consumer can write them out while the
+/// other runs are simulated. Setting `stop` from `finished` ends the simulation as from any
+/// other thread.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_planned_streamed(
+    robot: &Robot,
+    trajectories: &[Trajectory],
+    plan: &[PlannedRun],
+    seed: u64,
+    options: &SimOptions,
+    legs: usize,
+    stop: &AtomicBool,
+    finished: impl Fn(&PlannedRun, &RunData) + Sync,
+) -> Result<RunData, SimError> {
     robot.validate()?;
     for p in plan {
         let trajectory = trajectories.get(p.run).ok_or(SimError::Parameter {
@@ -538,7 +566,7 @@ pub fn simulate_planned_batched(
                 &next,
                 &failed,
                 stop,
-                &progress,
+                &finished,
             )
         })
         .collect();
@@ -578,9 +606,9 @@ fn trajectory_reference(trajectory: &Trajectory, dt: f64) -> impl Fn(usize) -> (
     move |k| trajectory.sample(k as f64 * dt)
 }
 
-/// One worker of [`simulate_planned_batched`]: takes runs from `next` (plan indices) into the
-/// free slots of its batch until the plan is done or a run failed; returns `(plan index,
-/// rows)` of the runs it took.
+/// One worker of [`simulate_planned_streamed`]: takes runs from `next` (plan indices) into the
+/// free slots of its batch until the plan is done or a run failed, handing each finished run to
+/// `finished`; returns `(plan index, rows)` of the runs it took.
 #[allow(clippy::too_many_arguments)]
 fn batch_worker(
     robot: &Robot,
@@ -592,7 +620,7 @@ fn batch_worker(
     next: &AtomicUsize,
     failed: &AtomicBool,
     stop: &AtomicBool,
-    progress: &(impl Fn(usize) + Sync),
+    finished: &(impl Fn(&PlannedRun, &RunData) + Sync),
 ) -> Vec<(usize, Result<RunData, SimError>)> {
     let dt = robot.control_period;
     let mut out = Vec::new();
@@ -661,17 +689,16 @@ fn batch_worker(
         for (s, slot) in slots.iter_mut().enumerate() {
             let Some((i, ctl, data)) = slot else { continue };
             let state = batch.state(s).unwrap_or_default();
-            let finished = match ctl.record(&state, data) {
+            let done = match ctl.record(&state, data) {
                 Ok(()) if ctl.done() => Ok(std::mem::take(data)),
                 Ok(()) => continue,
                 Err(e) => Err(e),
             };
-            if finished.is_err() {
-                failed.store(true, Ordering::Relaxed);
-            } else {
-                progress(ctl.rows);
+            match &done {
+                Ok(rows) => finished(&plan[*i], rows),
+                Err(_) => failed.store(true, Ordering::Relaxed),
             }
-            out.push((*i, finished));
+            out.push((*i, done));
             batch.remove(s);
             *slot = None;
         }
