@@ -244,16 +244,15 @@ fn run_planned(
                 &SimOptions::default(),
                 leg_sim::BATCH_LEGS,
                 &stop,
-                |run, rows| {
-                    if let Some(stream) = stream {
-                        let columns: Vec<&[f64]> = rows.columns.iter().map(Vec::as_slice).collect();
-                        if let Err(e) = stream.write_rows(run.row0 - first_row, &columns) {
-                            let mut slot = write_error.lock().unwrap_or_else(|p| p.into_inner());
-                            slot.get_or_insert(e);
-                            stop.store(true, Ordering::Relaxed);
-                        }
+                |run, columns| {
+                    if let Some(stream) = stream
+                        && let Err(e) = stream.write_rows(run.row0 - first_row, columns)
+                    {
+                        let mut slot = write_error.lock().unwrap_or_else(|p| p.into_inner());
+                        slot.get_or_insert(e);
+                        stop.store(true, Ordering::Relaxed);
                     }
-                    rows_done.fetch_add(rows.len(), Ordering::Relaxed);
+                    rows_done.fetch_add(run.rows, Ordering::Relaxed);
                 },
             );
             over.store(true, Ordering::Release);

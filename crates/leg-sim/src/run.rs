@@ -21,6 +21,7 @@
 
 use leg_log::Log;
 use leg_model::{Robot, Trajectory, kinematics};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use rayon::prelude::*;
@@ -88,6 +89,45 @@ impl RunData {
                 reason: e.to_string(),
             }
         })
+    }
+}
+
+/// Where a run's logged rows go, one row (in [`COLUMNS`] order) at a time.
+trait RowSink {
+    fn push_row(&mut self, row: [f64; 14]);
+}
+
+impl RowSink for RunData {
+    fn push_row(&mut self, row: [f64; 14]) {
+        for (c, v) in self.columns.iter_mut().zip(row) {
+            c.push(v);
+        }
+    }
+}
+
+/// One planned run's rows of the dataset's columns, filled in order by its controller.
+struct RunRows<'a> {
+    columns: Vec<&'a mut [f64]>,
+    len: usize,
+}
+
+impl RowSink for RunRows<'_> {
+    fn push_row(&mut self, row: [f64; 14]) {
+        for (c, v) in self.columns.iter_mut().zip(row) {
+            // The controller logs exactly the planned rows.
+            if let Some(cell) = c.get_mut(self.len) {
+                *cell = v;
+            }
+        }
+        self.len += 1;
+    }
+}
+
+impl RunRows<'_> {
+    /// The rows filled so far, one slice per column.
+    fn filled(&self) -> Vec<&[f64]> {
+        let n = self.len;
+        self.columns.iter().map(|c| &c[..n.min(c.len())]).collect()
     }
 }
 
@@ -341,7 +381,7 @@ impl<'a, F: Fn(usize) -> (f64, f64)> Controller<'a, F> {
 
     /// Take the plant's state `next` after the tick that [`Controller::torque`] commanded, and
     /// log its row (past the pre-roll) into `out`.
-    fn record(&mut self, next: &PlantState, out: &mut RunData) -> Result<(), SimError> {
+    fn record(&mut self, next: &PlantState, out: &mut impl RowSink) -> Result<(), SimError> {
         let k = self.k;
         self.k += 1;
         if k < self.pre_roll {
@@ -383,9 +423,7 @@ impl<'a, F: Fn(usize) -> (f64, f64)> Controller<'a, F> {
             h_d,
             next.grf[1],
         ];
-        for (c, v) in out.columns.iter_mut().zip(row) {
-            c.push(v);
-        }
+        out.push_row(row);
         Ok(())
     }
 }
@@ -520,15 +558,18 @@ pub fn simulate_planned_batched(
         options,
         legs,
         stop,
-        |_, rows| progress(rows.len()),
+        |p, _| progress(p.rows),
     )
 }
 
-/// [`simulate_planned_batched`] that also hands each run's rows to `finished(run, rows)` as
-/// soon as the run is done (called from the worker threads, in completion order, each run
-/// once; `run.row0` places the rows in the dataset): a consumer can write them out while the
-/// other runs are simulated. Setting `stop` from `finished` ends the simulation as from any
-/// other thread.
+/// [`simulate_planned_batched`] that also hands each run's rows to `finished(run, columns)`
+/// (one slice per column of [`COLUMNS`]) as soon as the run is done (called from the worker
+/// threads, in completion order, each run once; `run.row0` places the rows in the dataset): a
+/// consumer can write them out while the other runs are simulated. Setting `stop` from
+/// `finished` ends the simulation as from any other thread.
+///
+/// The runs' controllers write their rows straight into the dataset's columns (allocated once,
+/// each run its own rows of them): no copy at the end.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_planned_streamed(
     robot: &Robot,
@@ -538,7 +579,7 @@ pub fn simulate_planned_streamed(
     options: &SimOptions,
     legs: usize,
     stop: &AtomicBool,
-    finished: impl Fn(&PlannedRun, &RunData) + Sync,
+    finished: impl Fn(&PlannedRun, &[&[f64]]) + Sync,
 ) -> Result<RunData, SimError> {
     robot.validate()?;
     for p in plan {
@@ -553,51 +594,59 @@ pub fn simulate_planned_streamed(
     let legs = legs.min(plan.len().div_ceil(workers)).max(1);
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
-    let done: Vec<Vec<(usize, Result<RunData, SimError>)>> = (0..workers)
-        .into_par_iter()
-        .map(|_| {
-            batch_worker(
-                robot,
-                trajectories,
-                plan,
-                seed,
-                options,
-                legs,
-                &next,
-                &failed,
-                stop,
-                &finished,
-            )
-        })
-        .collect();
+    let total = plan.iter().map(|p| p.rows).sum();
+    // Zeroed pages come from the OS untouched: each run's worker touches its own rows first.
+    let mut out = RunData {
+        columns: std::array::from_fn(|_| vec![0.0; total]),
+    };
+    let done: Vec<Vec<(usize, Result<(), SimError>)>> = {
+        let mut runs: Vec<Vec<&mut [f64]>> = plan.iter().map(|_| Vec::with_capacity(14)).collect();
+        for col in out.columns.iter_mut() {
+            let mut rest: &mut [f64] = col;
+            for (rows, p) in runs.iter_mut().zip(plan) {
+                let (head, tail) = std::mem::take(&mut rest).split_at_mut(p.rows);
+                rows.push(head);
+                rest = tail;
+            }
+        }
+        let runs: Vec<Mutex<Option<RunRows<'_>>>> = runs
+            .into_iter()
+            .map(|columns| Mutex::new(Some(RunRows { columns, len: 0 })))
+            .collect();
+        (0..workers)
+            .into_par_iter()
+            .map(|_| {
+                batch_worker(
+                    robot,
+                    trajectories,
+                    plan,
+                    &runs,
+                    seed,
+                    options,
+                    legs,
+                    &next,
+                    &failed,
+                    stop,
+                    &finished,
+                )
+            })
+            .collect()
+    };
     if stop.load(Ordering::Relaxed) {
         return Err(SimError::Stopped);
     }
-    let mut parts: Vec<Option<Result<RunData, SimError>>> = (0..plan.len()).map(|_| None).collect();
+    let mut parts: Vec<Option<Result<(), SimError>>> = (0..plan.len()).map(|_| None).collect();
     for (i, r) in done.into_iter().flatten() {
         parts[i] = Some(r);
     }
     // Runs are taken in plan order, and none is started after a failure: every run before the
     // first failed one has finished, so its error is the one a serial loop would meet first.
-    let parts = parts
-        .into_iter()
-        .zip(plan)
-        .map(|(part, p)| {
-            part.unwrap_or(Err(SimError::Parameter {
-                name: "plan",
-                reason: format!("run {} was not simulated", p.run),
-            }))
-        })
-        .collect::<Result<Vec<RunData>, SimError>>()?;
-    // One column per task: the copy into the dataset runs on every thread.
-    let total = plan.iter().map(|p| p.rows).sum();
-    let mut out = RunData::default();
-    out.columns.par_iter_mut().enumerate().for_each(|(c, col)| {
-        col.reserve_exact(total);
-        for part in &parts {
-            col.extend_from_slice(&part.columns[c]);
-        }
-    });
+    for (part, p) in parts.into_iter().zip(plan) {
+        part.unwrap_or(Err(SimError::Parameter {
+            name: "plan",
+            reason: format!("run {} was not simulated", p.run),
+        }))?;
+    }
     Ok(out)
 }
 
@@ -610,18 +659,19 @@ fn trajectory_reference(trajectory: &Trajectory, dt: f64) -> impl Fn(usize) -> (
 /// free slots of its batch until the plan is done or a run failed, handing each finished run to
 /// `finished`; returns `(plan index, rows)` of the runs it took.
 #[allow(clippy::too_many_arguments)]
-fn batch_worker(
+fn batch_worker<'a>(
     robot: &Robot,
     trajectories: &[Trajectory],
     plan: &[PlannedRun],
+    runs: &[Mutex<Option<RunRows<'a>>>],
     seed: u64,
     options: &SimOptions,
     legs: usize,
     next: &AtomicUsize,
     failed: &AtomicBool,
     stop: &AtomicBool,
-    finished: &(impl Fn(&PlannedRun, &RunData) + Sync),
-) -> Vec<(usize, Result<RunData, SimError>)> {
+    finished: &(impl Fn(&PlannedRun, &[&[f64]]) + Sync),
+) -> Vec<(usize, Result<(), SimError>)> {
     let dt = robot.control_period;
     let mut out = Vec::new();
     let mut batch = match PlantBatch::new(robot, options.plant, legs) {
@@ -635,7 +685,7 @@ fn batch_worker(
             return out;
         }
     };
-    let mut slots: Vec<Option<(usize, Controller<'_, _>, RunData)>> =
+    let mut slots: Vec<Option<(usize, Controller<'_, _>, RunRows<'a>)>> =
         (0..legs).map(|_| None).collect();
     loop {
         for (s, slot) in slots.iter_mut().enumerate() {
@@ -646,6 +696,12 @@ fn batch_worker(
             let Some(p) = plan.get(i) else { continue };
             // Checked for every run before the workers start.
             let Some(tr) = trajectories.get(p.run) else {
+                continue;
+            };
+            let Some(rows) = runs
+                .get(i)
+                .and_then(|r| r.lock().unwrap_or_else(|e| e.into_inner()).take())
+            else {
                 continue;
             };
             let h0 = tr.initial_height();
@@ -661,7 +717,7 @@ fn batch_worker(
                 )
             });
             match started {
-                Ok(ctl) => *slot = Some((i, ctl, RunData::with_capacity(p.rows))),
+                Ok(ctl) => *slot = Some((i, ctl, rows)),
                 Err(e) => {
                     failed.store(true, Ordering::Relaxed);
                     batch.remove(s);
@@ -690,12 +746,12 @@ fn batch_worker(
             let Some((i, ctl, data)) = slot else { continue };
             let state = batch.state(s).unwrap_or_default();
             let done = match ctl.record(&state, data) {
-                Ok(()) if ctl.done() => Ok(std::mem::take(data)),
+                Ok(()) if ctl.done() => Ok(()),
                 Ok(()) => continue,
                 Err(e) => Err(e),
             };
             match &done {
-                Ok(rows) => finished(&plan[*i], rows),
+                Ok(()) => finished(&plan[*i], &data.filled()),
                 Err(_) => failed.store(true, Ordering::Relaxed),
             }
             out.push((*i, done));
