@@ -104,11 +104,22 @@ def test_cli_checks_the_output_before_simulating(tmp_path: Path,
     for out, error, words in ((tmp_path / "big.parquet", ValueError, "unknown log format"),
                               (tmp_path / "big", ValueError, "no extension"),
                               (tmp_path / "there.npz", FileExistsError, "--overwrite"),
-                              (tmp_path / "folder.csv", IsADirectoryError, "directory")):
+                              (tmp_path / "folder.csv", IsADirectoryError, "directory"),
+                              (tmp_path / "there.npz" / "in.npz", OSError, "cannot make the folder")):
         args = parser.parse_args(["--samples", "1303309", "--out", str(out)])
         with pytest.raises(error, match=words):
             cmd.run(args)
     assert (tmp_path / "there.npz").read_bytes() == b"kept"
+
+    # A folder that refuses new files (a read-only file system refuses root too).
+    def refuse(*args: object, **kwargs: object) -> tuple[int, str]:
+        raise PermissionError(30, "Read-only file system")
+
+    monkeypatch.setattr(cmd.tempfile, "mkstemp", refuse)
+    args = parser.parse_args(["--samples", "1303309", "--out", str(tmp_path / "new" / "big.npz")])
+    with pytest.raises(PermissionError, match="cannot write to the folder"):
+        cmd.run(args)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.csv", "new", "there.npz"]
 
 
 def test_trajectory_dicts_and_effects(robot: object) -> None:

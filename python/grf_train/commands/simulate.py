@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -157,10 +158,13 @@ def run(args: argparse.Namespace) -> int:
         grf_rs.write_log(args.out, cols, overwrite=args.overwrite)
     total_s = time.perf_counter() - start
     grf = cols["grf"]
+    run_ids = cols["run"]
+    # A run's rows are contiguous: the distinct ids are among those that start a block.
+    starts = np.concatenate([[True], run_ids[1:] != run_ids[:-1]])
     summary = {
         "out": args.out,
         "rows": int(grf.size),
-        "runs": int(np.unique(cols["run"]).size),
+        "runs": int(np.unique(run_ids[starts]).size),
         "grf_min": float(grf.min()),
         "grf_max": float(grf.max()),
         "grf_mean": float(grf.mean()),
@@ -189,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
 def check_out(out: str, overwrite: bool) -> None:
     """Refuse an ``--out`` that the log writer would refuse after the work: an unknown
     extension, an existing file without ``overwrite``, a directory in its place, or a folder
-    this process cannot write to (created when missing)."""
+    that cannot be made or written to (created when missing)."""
     path = Path(out)
     if path.suffix.lower() not in OUT_FORMATS:
         raise ValueError(f"--out {out}: unknown log format {path.suffix or '(no extension)'!r}; "
@@ -198,9 +202,19 @@ def check_out(out: str, overwrite: bool) -> None:
         raise IsADirectoryError(f"--out {out} is a directory")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (use --overwrite to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not os.access(path.parent, os.W_OK):
-        raise PermissionError(f"--out {out}: cannot write to the folder {path.parent}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"--out {out}: cannot make the folder {path.parent} ({exc.strerror or exc})") from exc
+    # A file made and removed there, as the writer's temporary file will be (a permission
+    # check alone would pass for root on a read-only file system).
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+    except OSError as exc:
+        raise PermissionError(f"--out {out}: cannot write to the folder {path.parent} "
+                              f"({exc.strerror or exc})") from exc
+    os.close(fd)
+    os.unlink(probe)
 
 
 def stop_summary(cols: dict[str, np.ndarray], robot_spec: str) -> dict:
