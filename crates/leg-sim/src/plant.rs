@@ -42,8 +42,10 @@
 //! # Solver
 //! Time step = the robot's control period (1 ms), 2 internal substeps
 //! ([`PlantConfig::solver_iterations`]), contact recycling off (recycling puts noise on the contact
-//! impulses), one stabilization iteration. Measured by the crate's tests: static GRF within 0.01 %
-//! of the weight, foot sink well under 1 mm.
+//! impulses), one stabilization iteration (the stance GRF follows the rigid model more loosely
+//! without it), no continuous collision detection (the foot cannot tunnel through the thick
+//! ground in a step; the rows are the same without it). Measured by the crate's tests: static
+//! GRF within 0.01 % of the weight, foot sink well under 1 mm.
 //!
 //! Contact stiffness: rapier's contacts are soft constraints (a spring of natural frequency `f`
 //! and damping ratio 10); under load the ball settles into the ground by a depth that falls as
@@ -262,6 +264,9 @@ fn new_world(
     p.num_solver_iterations = config.solver_iterations;
     p.num_internal_stabilization_iterations = 1;
     p.contact_recycling = false;
+    // No continuous collision detection: the foot moves far less than its radius in a step and
+    // the ground is a thick box, so nothing can tunnel (the sweep tests only cost time).
+    p.max_ccd_substeps = 0;
     if !(config.contact_frequency.is_finite() && config.contact_frequency > 0.0) {
         return Err(SimError::Parameter {
             name: "contact_frequency",
