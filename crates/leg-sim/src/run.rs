@@ -657,7 +657,7 @@ fn trajectory_reference(trajectory: &Trajectory, dt: f64) -> impl Fn(usize) -> (
 
 /// One worker of [`simulate_planned_streamed`]: takes runs from `next` (plan indices) into the
 /// free slots of its batch until the plan is done or a run failed, handing each finished run to
-/// `finished`; returns `(plan index, rows)` of the runs it took.
+/// `finished`; returns `(plan index, outcome)` of the runs it took.
 #[allow(clippy::too_many_arguments)]
 fn batch_worker<'a>(
     robot: &Robot,
