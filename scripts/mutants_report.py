@@ -2,10 +2,13 @@
 
 Usage: python scripts/mutants_report.py OUT_DIR EQUIVALENTS_MD
 
-Reads cargo-mutants' `OUT_DIR/rust/mutants.out/{caught,missed,timeout,unviable}.txt` and the
-cosmic-ray dumps `OUT_DIR/*.jsonl`. A missed mutant is excused only when its description
-appears, in backticks, in EQUIVALENTS_MD (with the reason it cannot change behaviour). Exit 0
-when every missed mutant is excused, 1 otherwise or when there is nothing to report.
+Reads, for each Rust file, cargo-mutants' lists `OUT_DIR/rust/<file>/mutants.out/
+{caught,missed,timeout,unviable,previously_caught}.txt` and those of the earlier rounds kept
+under `OUT_DIR/rust/<file>/rounds/*/` (a later round's outcome of a mutant wins: a rerun after
+new tests turns a miss into a catch), and the cosmic-ray dumps `OUT_DIR/*.jsonl`. A missed
+mutant is excused only when its description appears, in backticks, in EQUIVALENTS_MD (with the
+reason it cannot change behaviour). Exit 0 when every missed mutant is excused, 1 otherwise or
+when there is nothing to report.
 """
 
 from __future__ import annotations
@@ -19,16 +22,31 @@ from pathlib import Path
 KINDS = ("caught", "missed", "timeout", "unviable")
 
 
-def rust_outcomes(out: Path) -> list[tuple[str, str, str]]:
-    """(file, kind, description) of each Rust mutant, from cargo-mutants' text lists."""
-    found = []
-    base = out / "rust" / "mutants.out"
+def read_round(folder: Path, outcome: dict[str, str]) -> None:
+    """Record the outcome of each mutant listed in one round's folder (later calls win)."""
+    # `previously_caught.txt` (an `--iterate` round's skipped mutants) holds what earlier rounds
+    # caught or found unviable: the earlier rounds' own lists, read first, tell which.
+    path = folder / "previously_caught.txt"
+    if path.exists():
+        for line in path.read_text().splitlines():
+            outcome.setdefault(line.strip(), "caught")
     for kind in KINDS:
-        path = base / f"{kind}.txt"
+        path = folder / f"{kind}.txt"
         if path.exists():
             for line in path.read_text().splitlines():
                 if line.strip():
-                    found.append((line.split(":", 1)[0], kind, line.strip()))
+                    outcome[line.strip()] = kind
+
+
+def rust_outcomes(out: Path) -> list[tuple[str, str, str]]:
+    """(file, kind, description) of each Rust mutant, from cargo-mutants' text lists."""
+    found = []
+    for per_file in sorted(p for p in (out / "rust").glob("*") if p.is_dir()):
+        outcome: dict[str, str] = {}
+        rounds = sorted(p for p in (per_file / "rounds").glob("*") if p.is_dir())
+        for folder in [*rounds, per_file / "mutants.out"]:
+            read_round(folder, outcome)
+        found += [(desc.split(":", 1)[0], kind, desc) for desc, kind in outcome.items() if desc]
     return found
 
 

@@ -333,4 +333,174 @@ mod tests {
             Err(DecodeError::BadLength(3))
         );
     }
+
+    #[test]
+    fn every_code_decodes_and_re_encodes_to_itself() {
+        // Decode-then-encode is exact for every code of every field of every built-in MIT
+        // model: the guard re-encodes what it decoded and must send the same frame.
+        let mit = builtin_motor_models()
+            .into_iter()
+            .filter(|(_, _, about)| !about.contains("rmdx"));
+        for (name, r, _) in mit {
+            let fields = [
+                (r.p_min, r.p_max, 16),
+                (r.v_min, r.v_max, 12),
+                (0.0, r.kp_max, 12),
+                (0.0, r.kd_max, 12),
+                (r.t_min, r.t_max, 12),
+            ];
+            for (lo, hi, bits) in fields {
+                for k in 0..(1u32 << bits) {
+                    let x = uint_to_float(k, lo, hi, bits);
+                    assert_eq!(
+                        float_to_uint(x, lo, hi, bits),
+                        k,
+                        "{name}: {k} of {bits} bits"
+                    );
+                }
+                assert_eq!(uint_to_float(0, lo, hi, bits), lo);
+                assert_eq!(uint_to_float((1 << bits) - 1, lo, hi, bits), hi);
+                assert_eq!(float_to_uint(hi, lo, hi, bits), (1 << bits) - 1);
+                assert_eq!(float_to_uint(lo, lo, hi, bits), 0);
+            }
+        }
+        let p = proto();
+        for data in [
+            [0x00u8; 8],
+            [0x12, 0x34, 0x56, 0x78, 0x9a, 0xbc, 0xde, 0xf0],
+            [0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xfe, 0xfc],
+            [0x80, 0x01, 0x7f, 0xf8, 0x01, 0x00, 0x1f, 0xfe],
+        ] {
+            let f = CanFrame::new(4, &data);
+            let (id, c) = p.decode_command(&f).unwrap();
+            assert_eq!(id, 4);
+            assert_eq!(p.encode_command(id, &c).data, data);
+        }
+        for data in [
+            [9u8, 0x00, 0x00, 0x00, 0x00, 0x00],
+            [9, 0xab, 0xcd, 0xef, 0x12, 0x34],
+        ] {
+            let r = p.decode_reply(&CanFrame::new(0, &data)).unwrap();
+            assert_eq!(p.encode_reply(&r).payload(), data);
+        }
+    }
+
+    #[test]
+    fn a_nan_field_encodes_to_the_middle_of_its_range() {
+        // kp and kd ranges start at 0, so their midpoint is not 0.
+        let p = proto();
+        let f = p.encode_command(
+            1,
+            &MotorCommand {
+                p_des: f64::NAN,
+                v_des: f64::NAN,
+                kp: f64::NAN,
+                kd: f64::NAN,
+                t_ff: f64::NAN,
+            },
+        );
+        // floor(0.5 (2^n - 1)): 32767 = 0x7fff, 2047 = 0x7ff in every field.
+        assert_eq!(f.data, [0x7f, 0xff, 0x7f, 0xf7, 0xff, 0x7f, 0xf7, 0xff]);
+        let (_, c) = p.decode_command(&f).unwrap();
+        assert_eq!(c.kp, 2047.0 * 500.0 / 4095.0);
+        assert_eq!(c.kd, 2047.0 * 5.0 / 4095.0);
+    }
+
+    #[test]
+    fn an_eight_byte_reply_carries_temperature_and_error() {
+        let p = proto();
+        let reply = MotorReply {
+            motor_id: 6,
+            position: 0.0,
+            velocity: 0.0,
+            torque: 0.0,
+            temperature: 35.0,
+            fault: 0,
+        };
+        // `[temp + 40][error]` after the six bytes: 35 degC -> 75.
+        let f = p.encode_reply(&reply);
+        assert_eq!((f.id, f.len), (0, 8));
+        assert_eq!(&f.data[..], &[6, 0x7f, 0xff, 0x7f, 0xf7, 0xff, 75, 0]);
+        let back = p.decode_reply(&f).unwrap();
+        assert_eq!((back.temperature, back.fault), (35.0, 0));
+        // Out of the byte's range the temperature saturates; unknown with a fault is 0 (-40).
+        for (t, byte) in [(-100.0, 0u8), (300.0, 255), (f64::NAN, 0)] {
+            let f = p.encode_reply(&MotorReply {
+                temperature: t,
+                fault: 9,
+                ..reply
+            });
+            assert_eq!((f.len, f.data[6], f.data[7]), (8, byte, 9), "{t}");
+            let back = p.decode_reply(&f).unwrap();
+            assert_eq!(back.temperature, f64::from(byte) - 40.0);
+            assert_eq!(back.fault, 9);
+        }
+        // A six-byte reply has neither: temperature unknown, no fault.
+        let short = p.decode_reply(&CanFrame::new(0, &f.data[..6])).unwrap();
+        assert!(short.temperature.is_nan());
+        assert_eq!(short.fault, 0);
+        for len in [0, 5, 7] {
+            assert_eq!(
+                p.decode_reply(&CanFrame::new(0, &[0u8; 8][..len])),
+                Err(DecodeError::BadLength(len as u8))
+            );
+        }
+    }
+
+    #[test]
+    fn only_eight_byte_frames_decode_and_specials_need_the_whole_prefix() {
+        let p = proto();
+        let cmd = p.encode_command(2, &MotorCommand::default());
+        assert_eq!(p.decode_command(&CanFrame::new(2, &cmd.data[..7])), None);
+        assert_eq!(p.decode_special(&cmd), None);
+        // A command whose last byte looks like a special's is still a command.
+        let mut data = cmd.data;
+        data[7] = 0xfc;
+        let looks = CanFrame::new(2, &data);
+        assert_eq!(p.decode_special(&looks), None);
+        assert!(p.decode_command(&looks).is_some());
+        // Seven 0xff bytes and an unknown last byte, or a short frame of 0xff, are neither.
+        let unknown = CanFrame::new(2, &[0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x12]);
+        assert_eq!(p.decode_special(&unknown), None);
+        assert_eq!(p.decode_command(&unknown), None);
+        assert_eq!(p.decode_special(&CanFrame::new(2, &[0xff; 7])), None);
+        let zero = p.encode_special(0x42, Special::SetZero);
+        assert_eq!(zero.id, 0x42);
+        assert_eq!(zero.data[7], 0xfe);
+        assert_eq!(p.decode_special(&zero), Some((0x42, Special::SetZero)));
+        assert_eq!(p.encode_special(3, Special::Disable).data[7], 0xfd);
+        // Only the low byte of the CAN id is the motor id.
+        let wide = CanFrame::new(0x1a5, &cmd.data);
+        assert_eq!(p.decode_command(&wide).map(|(id, _)| id), Some(0xa5));
+        let wide_special = CanFrame::new(0x1a5, &zero.data);
+        assert_eq!(
+            p.decode_special(&wide_special),
+            Some((0xa5, Special::SetZero))
+        );
+    }
+
+    #[test]
+    fn routing_names_and_ranges() {
+        let p = proto();
+        assert_eq!(p.name(), "mit");
+        assert!(p.motor_side_gains());
+        assert_eq!(*p.ranges(), builtin_motor_models()[1].1);
+        // Commands go to CAN id = motor id; an id that is no motor id targets none.
+        assert_eq!(
+            p.command_target(&p.encode_command(7, &MotorCommand::default())),
+            Some(7)
+        );
+        assert_eq!(p.command_target(&CanFrame::new(0x107, &[0; 8])), None);
+        // Replies name their motor in the first byte; an empty frame names none.
+        let reply = p.encode_reply(&MotorReply {
+            motor_id: 9,
+            position: 0.0,
+            velocity: 0.0,
+            torque: 0.0,
+            temperature: f64::NAN,
+            fault: 0,
+        });
+        assert_eq!(p.reply_source(&reply), Some(9));
+        assert_eq!(p.reply_source(&CanFrame::new(0, &[])), None);
+    }
 }
