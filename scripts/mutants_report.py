@@ -5,7 +5,7 @@ Usage: python scripts/mutants_report.py OUT_DIR EQUIVALENTS_MD
 Reads, for each Rust file, cargo-mutants' lists `OUT_DIR/rust/<file>/mutants.out/
 {caught,missed,timeout,unviable,previously_caught}.txt` and those of the earlier rounds kept
 under `OUT_DIR/rust/<file>/rounds/*/` (a later round's outcome of a mutant wins: a rerun after
-new tests turns a miss into a catch), and the cosmic-ray dumps `OUT_DIR/*.jsonl`. A missed
+new tests turns a miss into a catch), and the cosmic-ray dumps `OUT_DIR/*.jsonl`, and the hand-written mutants of `OUT_DIR/targeted.tsv`. A missed
 mutant is excused only when its description appears, in backticks, in EQUIVALENTS_MD (with the
 reason it cannot change behaviour). Exit 0 when every missed mutant is excused, 1 otherwise or
 when there is nothing to report.
@@ -69,6 +69,15 @@ def python_outcomes(out: Path) -> list[tuple[str, str, str]]:
     return found
 
 
+def targeted_outcomes(out: Path) -> list[tuple[str, str, str]]:
+    """(file, kind, description) of the hand-written mutants `scripts/mutants` applies itself
+    (`OUT_DIR/targeted.tsv`, one per line: file, kind, description, tab-separated)."""
+    path = out / "targeted.tsv"
+    if not path.exists():
+        return []
+    return [tuple(line.split("\t", 2)) for line in path.read_text().splitlines() if line]
+
+
 def equivalents(md: Path) -> set[str]:
     """Mutant descriptions listed as equivalent: the backticked text opening each list item."""
     if not md.exists():
@@ -81,7 +90,7 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     out, md = Path(argv[0]), Path(argv[1])
-    found = rust_outcomes(out) + python_outcomes(out)
+    found = rust_outcomes(out) + python_outcomes(out) + targeted_outcomes(out)
     if not found:
         print(f"mutants: no results under {out} (run scripts/mutants first)", file=sys.stderr)
         return 1
