@@ -4,9 +4,13 @@ under mutation testing (``scripts/mutants``)."""
 
 from __future__ import annotations
 
+import sys
+import types
+
+import grf_train
 import numpy as np
 import pytest
-from grf_train import rows, weights
+from grf_train import rows
 from grf_train.closeloop.robot import RobotParams, load_params
 from grf_train.rows import (
     COLLECTOR_MAX_GRF,
@@ -105,22 +109,30 @@ def test_the_collector_keeps_its_thresholds_and_cuts_at_the_first_rule() -> None
 
 
 def test_warm_rows_wait_for_each_runs_own_history(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A stand-in for grf_train.weights (which imports torch, seconds per mutant under mutation
+    # testing) holding only what warm_rows reads: the model loader and the default specs.
+    model = {"stage1_features": {"lags_ms": [0, 10, 4], "period_ms": 2}, "bridge": None,
+             "bridge_features": None}
+    fake = types.SimpleNamespace(
+        load_model=lambda _: model,
+        STAGE1_FEATURES={"lags_ms": [0, 20, 40]},
+        BRIDGE_FEATURES={"count": 20, "interval_ms": 20, "period_ms": 1})
+    monkeypatch.setitem(sys.modules, "grf_train.weights", fake)
+    monkeypatch.setattr(grf_train, "weights", fake, raising=False)
     cols = {"t": np.arange(100) * 1e-3, "run": np.repeat([0.0, 1.0], [60, 40])}
-    stage1 = {"lags_ms": [0, 10, 4], "period_ms": 2}
-    model = {"stage1_features": stage1, "bridge": None, "bridge_features": None}
-    monkeypatch.setattr(weights, "load_model", lambda _: model)
     # Stage 1 only: the longest lag, 10 ms at 2 ms a row, is 5 rows of history.
-    warm = warm_rows("m", cols)
-    assert np.flatnonzero(~warm).tolist() == [*range(5), *range(60, 65)]
+    assert np.flatnonzero(~warm_rows("m", cols)).tolist() == [*range(5), *range(60, 65)]
     # With a bridge: (count - 1) intervals more, 3 x 6 ms at 2 ms a row = 9 rows.
     model.update(bridge={}, bridge_features={"count": 4, "interval_ms": 6, "period_ms": 2})
     assert np.flatnonzero(~warm_rows("m", cols)).tolist() == [*range(14), *range(60, 74)]
-    # Without stored feature specs the defaults apply (40 ms lags; 20 x 20 ms windows at 1 ms).
+    # Without stored feature specs the defaults apply (40 ms of lags, 19 x 20 ms of windows;
+    # a spec without a period is at 1 ms a row).
     model.update(stage1_features=None, bridge_features=None)
     need = 40 + 19 * 20
     cols = {"t": np.arange(need + 3) * 1e-3}
     assert np.flatnonzero(warm_rows("m", cols)).tolist() == [need, need + 1, need + 2]
-    assert weights.STAGE1_FEATURES["lags_ms"][-1] == 40
+    fake.BRIDGE_FEATURES = {"count": 3, "interval_ms": 5}
+    assert np.flatnonzero(~warm_rows("m", cols)).tolist() == list(range(50))
 
 
 def rows_params() -> RobotParams:
