@@ -209,4 +209,64 @@ mod tests {
         let back = t.joint_angles(t.motor_angles(q));
         assert!((back[0] - q[0]).abs() < 1e-12 && (back[1] - q[1]).abs() < 1e-12);
     }
+
+    #[test]
+    fn known_values_with_two_gears_a_partial_coupling_and_offsets() {
+        // Hip: gear 3, offset -0.2 rad; knee: gear 2, direction -1, offset 0.1 rad;
+        // theta_knee = 0.5 q1 + q2. Values worked by hand from the module's formulas.
+        let t = Transmission {
+            hip: MotorAxis {
+                gear_ratio: 3.0,
+                direction: 1.0,
+                zero_offset: -0.2,
+            },
+            knee: MotorAxis {
+                gear_ratio: 2.0,
+                direction: -1.0,
+                zero_offset: 0.1,
+            },
+            knee_coupling: 0.5,
+        };
+        let close =
+            |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12;
+        // hip (0.4 - 0.2) 3 = 0.6; knee (0.5 0.4 - 0.5 + 0.1) 2 (-1) = 0.4.
+        assert!(close(t.motor_angles([0.4, -0.5]), [0.6, 0.4]));
+        assert!(close(t.joint_angles([0.6, 0.4]), [0.4, -0.5]));
+        // Rates: hip 1 * 3 = 3; knee (0.5 + 2) 2 (-1) = -5.
+        assert!(close(t.motor_rates([1.0, 2.0]), [3.0, -5.0]));
+        assert!(close(t.joint_rates([3.0, -5.0]), [1.0, 2.0]));
+        // Torques: hip (2 - 0.5 (-4)) / 3 = 4/3; knee -4 (-1) / 2 = 2.
+        assert!(close(t.motor_torques([2.0, -4.0]), [4.0 / 3.0, 2.0]));
+        assert!(close(t.joint_torques([4.0 / 3.0, 2.0]), [2.0, -4.0]));
+        // Each axis on its own.
+        assert!((t.knee.axis_angle(0.4) - (-0.3)).abs() < 1e-12);
+        assert!((t.knee.axis_rate(-5.0) - 2.5).abs() < 1e-12);
+        assert!((t.knee.motor_torque(-4.0) - 2.0).abs() < 1e-12);
+        assert!((t.knee.axis_torque(2.0) - (-4.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn missing_fields_take_the_direct_drive_defaults() {
+        let direct = MotorAxis {
+            gear_ratio: 1.0,
+            direction: 1.0,
+            zero_offset: 0.0,
+        };
+        assert_eq!(MotorAxis::default(), direct);
+        let d = Transmission::default();
+        assert_eq!((d.hip, d.knee, d.knee_coupling), (direct, direct, 1.0));
+        let empty: Transmission = toml::from_str("").unwrap();
+        assert_eq!(empty, d);
+        let some: Transmission =
+            toml::from_str("knee_coupling = 0.0\n[hip]\nzero_offset = 0.25\n").unwrap();
+        assert_eq!(
+            some.hip,
+            MotorAxis {
+                zero_offset: 0.25,
+                ..direct
+            }
+        );
+        assert_eq!((some.knee, some.knee_coupling), (direct, 0.0));
+        assert!(toml::from_str::<Transmission>("[hip]\ngear = 2.0\n").is_err());
+    }
 }
