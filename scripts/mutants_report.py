@@ -78,11 +78,14 @@ def targeted_outcomes(out: Path) -> list[tuple[str, str, str]]:
     return [tuple(line.split("\t", 2)) for line in path.read_text().splitlines() if line]
 
 
-def equivalents(md: Path) -> set[str]:
-    """Mutant descriptions listed as equivalent: the backticked text opening each list item."""
+def equivalents(md: Path) -> list[re.Pattern[str]]:
+    """Mutant descriptions listed as equivalent: the backticked text opening each list item.
+    A `*` in an entry stands for any text (one entry for, e.g., every operator cosmic-ray
+    tries on one type annotation); everything else matches literally."""
     if not md.exists():
-        return set()
-    return {m.group(1).strip() for m in re.finditer(r"^- `([^`]+)`", md.read_text(), re.M)}
+        return []
+    entries = (m.group(1).strip() for m in re.finditer(r"^- `([^`]+)`", md.read_text(), re.M))
+    return [re.compile(".*".join(re.escape(part) for part in e.split("*"))) for e in entries]
 
 
 def main(argv: list[str]) -> int:
@@ -98,7 +101,7 @@ def main(argv: list[str]) -> int:
     table: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     unexcused = []
     for file, kind, desc in found:
-        if kind == "missed" and desc in excused:
+        if kind == "missed" and any(p.fullmatch(desc) for p in excused):
             kind = "equivalent"
         elif kind in ("missed", "not run"):
             unexcused.append(desc)

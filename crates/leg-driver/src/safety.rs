@@ -362,4 +362,160 @@ mod tests {
         assert_eq!(b[0], (-5.0, -1.5));
         assert_eq!(b[1], (-1.0, 0.5));
     }
+
+    #[test]
+    fn steps_and_windows_of_an_asymmetric_model() {
+        let r = MotorRanges {
+            p_min: -2.0,
+            p_max: 10.0,
+            v_min: -5.0,
+            v_max: 20.0,
+            t_min: -3.0,
+            t_max: 9.0,
+            kp_max: 100.0,
+            kd_max: 4.0,
+            torque_constant: None,
+            gear_ratio: None,
+        };
+        let st = Steps::of(&r);
+        assert_eq!(
+            st,
+            Steps {
+                p: 12.0 / 65535.0,
+                v: 25.0 / 4095.0,
+                kp: 100.0 / 4095.0,
+                kd: 4.0 / 4095.0,
+                t: 12.0 / 4095.0,
+            }
+        );
+        // dp: one position step plus the reported speed and one velocity step over two
+        // periods; dv: one velocity step.
+        let st = Steps {
+            p: 0.01,
+            v: 0.2,
+            ..st
+        };
+        let w = Window::around(
+            &Seen {
+                pos: 1.0,
+                vel: -3.0,
+            },
+            &st,
+            0.002,
+        );
+        assert!((w.dp - (0.01 + 3.2 * 2.0 * 0.002)).abs() < 1e-15, "{w:?}");
+        assert_eq!(w.dv, 0.2);
+    }
+
+    #[test]
+    fn motor_torque_bounds_of_the_law_over_the_window() {
+        let c = MotorCommand {
+            p_des: 0.5,
+            v_des: -1.0,
+            kp: 10.0,
+            kd: 2.0,
+            t_ff: 2.0,
+        };
+        let seen = Seen { pos: 0.2, vel: 1.0 };
+        let w = Window { dp: 0.01, dv: 0.1 };
+        // mid 2 + 10 (0.3) + 2 (-2) = 1; radius 10 (0.01) + 2 (0.1) = 0.3.
+        let (lo, hi) = motor_torque_bounds(&c, &seen, &w);
+        assert!(
+            (lo - 0.7).abs() < 1e-12 && (hi - 1.3).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        // A gain of zero ignores its state, even an unknown one.
+        let no_kp = MotorCommand { kp: 0.0, ..c };
+        let unknown_pos = Seen {
+            pos: f64::NAN,
+            ..seen
+        };
+        let (lo, hi) = motor_torque_bounds(&no_kp, &unknown_pos, &w);
+        assert!(
+            (lo - (-2.2)).abs() < 1e-12 && (hi - (-1.8)).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        // A gain on an unknown state, an unbounded window or a non-finite torque: unbounded.
+        let unbounded = (f64::NEG_INFINITY, f64::INFINITY);
+        assert_eq!(motor_torque_bounds(&c, &unknown_pos, &w), unbounded);
+        let wide = Window {
+            dp: f64::INFINITY,
+            ..w
+        };
+        assert_eq!(motor_torque_bounds(&c, &seen, &wide), unbounded);
+        let inf_t = MotorCommand {
+            t_ff: f64::INFINITY,
+            ..c
+        };
+        assert_eq!(motor_torque_bounds(&inf_t, &seen, &w), unbounded);
+        let nan_t = MotorCommand {
+            t_ff: f64::NAN,
+            ..c
+        };
+        assert_eq!(motor_torque_bounds(&nan_t, &seen, &w), unbounded);
+    }
+
+    #[test]
+    fn joint_bounds_with_an_end_undefined_are_unbounded() {
+        let tr = Transmission::default();
+        // hip joint = t_hip + t_knee: -inf + inf at its lower end is undefined.
+        let b = joint_torque_bounds(
+            [(f64::INFINITY, f64::INFINITY), (f64::NEG_INFINITY, 0.0)],
+            &tr,
+        );
+        assert_eq!(b[0], (f64::NEG_INFINITY, f64::INFINITY));
+        assert_eq!(b[1], (f64::NEG_INFINITY, 0.0));
+        // A motor that does not reach a joint adds nothing to it, even unbounded.
+        let direct = Transmission {
+            knee_coupling: 0.0,
+            ..tr
+        };
+        let b = joint_torque_bounds([(1.0, 2.0), (f64::NEG_INFINITY, f64::INFINITY)], &direct);
+        assert_eq!(b[0], (1.0, 2.0));
+    }
+
+    #[test]
+    fn a_feed_forward_over_the_limit_is_scaled_to_just_within_it() {
+        let r = builtin_motor_models()[0].1;
+        let p = MitProtocol::new(r);
+        let tr = Transmission::default();
+        let seen = [Seen { pos: 0.0, vel: 0.0 }; 2];
+        let c = ctx(&tr, seen, &r);
+        // 20 N m on each motor: the hip joint gets 40 N m against its 13 N m limit.
+        let cmd = MotorCommand {
+            t_ff: 20.0,
+            ..Default::default()
+        };
+        let mut frames = [p.encode_command(1, &cmd), p.encode_command(2, &cmd)];
+        let sent = [0, 1].map(|i| p.decode_command(&frames[i]).unwrap().1);
+        let hip = sent[0].t_ff + sent[1].t_ff;
+        let v = guard_commands([&p, &p], [1, 2], &mut frames, &c);
+        let Verdict::Limited(s) = v else {
+            panic!("{v:?}")
+        };
+        assert!(v.acted());
+        assert!((s - 0.995 * 13.0 / hip).abs() < 1e-12, "{s}");
+        let back = [0, 1].map(|i| p.decode_command(&frames[i]).unwrap().1);
+        let t = back[0].t_ff + back[1].t_ff;
+        assert!(t <= 13.0 && t > 12.9, "{t}");
+        for (b, id) in back.iter().zip([1, 2]) {
+            assert_eq!((b.kp, b.kd), (0.0, 0.0));
+            assert!(
+                (b.t_ff - 20.0 * s).abs() <= Steps::of(&r).t,
+                "{id}: {}",
+                b.t_ff
+            );
+        }
+        assert!(!Verdict::Within.acted() && Verdict::Disabled.acted());
+        // A frame that is no command cannot be bounded: both motors are disabled.
+        let mut frames = [
+            p.encode_command(1, &cmd),
+            p.encode_special(2, Special::Enable),
+        ];
+        assert_eq!(
+            guard_commands([&p, &p], [1, 2], &mut frames, &c),
+            Verdict::Disabled
+        );
+        assert_eq!(p.decode_special(&frames[0]), Some((1, Special::Disable)));
+    }
 }
