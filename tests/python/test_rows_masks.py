@@ -48,6 +48,10 @@ def test_settled_stance_needs_contact_above_one_half() -> None:
     contact = np.array([1.0, 0.5, 0.49, 1.0, 1.0, 1.0])
     assert settled_stance(contact, after_ms=1).tolist() == [True, True, False, False, True, True]
     assert settled_stance(contact, after_ms=0).tolist() == [True, True, False, True, True, True]
+    # By default a landing is settled 100 rows (ms) after the last flight row.
+    landing = np.ones(300)
+    landing[50:60] = 0.0
+    assert np.flatnonzero(~settled_stance(landing)).tolist() == list(range(50, 160))
 
 
 def test_both_limits_of_both_joints_are_stops() -> None:
@@ -56,12 +60,21 @@ def test_both_limits_of_both_joints_are_stops() -> None:
     mid_h, mid_k = 0.5 * (h_lo + h_hi), 0.5 * (k_lo + k_hi)
     inside = STOP_MARGIN_RAD * 1.01
     q1 = [mid_h, h_lo + STOP_MARGIN_RAD, h_hi - STOP_MARGIN_RAD, h_lo + inside, h_hi - inside,
-          mid_h, mid_h, mid_h, mid_h]
+          mid_h, mid_h, mid_h, mid_h, h_hi + 0.1, h_lo - 0.1, mid_h, mid_h]
     q2 = [mid_k, mid_k, mid_k, mid_k, mid_k, k_lo + STOP_MARGIN_RAD, k_hi - STOP_MARGIN_RAD,
-          k_lo + inside, k_hi - inside]
+          k_lo + inside, k_hi - inside, mid_k, mid_k, k_hi, k_lo]
     cols = {"q1": np.array(q1), "q2": np.array(q2)}
     assert at_stops(cols, "authors").tolist() == [False, True, True, False, False, True, True,
-                                                  False, False]
+                                                  False, False, True, True, True, True]
+
+
+def test_a_stop_leaves_out_5_rows_before_and_40_after() -> None:
+    p = rows_params()
+    n = 200
+    cols = {"q1": np.full(n, 0.5 * sum(p.hip_limits)), "q2": np.full(n, 0.5 * sum(p.knee_limits))}
+    cols["q1"][100:103] = p.hip_limits[1]
+    out = np.flatnonzero(~rows.away_from_stops(cols, "authors"))
+    assert out.tolist() == list(range(95, 143))
 
 
 def test_stance_rows_combine_settled_stance_and_the_stops() -> None:
@@ -82,10 +95,12 @@ def test_stance_rows_combine_settled_stance_and_the_stops() -> None:
 def test_the_friction_cone_needs_contact_a_normal_force_and_the_edge() -> None:
     mu = rows_params().foot_friction
     edge = CONE_FRACTION * mu * 10.0
-    cols = {"t": np.arange(5) * 1e-3, "contact": np.array([1.0, 0.5, 1.0, 1.0, 1.0]),
-            "grf": np.array([10.0, 10.0, 10.0, -10.0, 10.0]),
-            "grf_x": np.array([edge, edge, -edge, -edge, edge * 0.999])}
-    assert on_friction_cone(cols, "authors").tolist() == [True, False, True, False, False]
+    cols = {"t": np.arange(7) * 1e-3, "contact": np.array([1.0, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0]),
+            "grf": np.array([10.0, 10.0, 10.0, -10.0, 10.0, 0.5, 0.0]),
+            "grf_x": np.array([edge, edge, -edge, -edge, edge * 0.999,
+                               CONE_FRACTION * mu * 0.5, 0.0])}
+    assert on_friction_cone(cols, "authors").tolist() == [True, False, True, False, False, True,
+                                                          False]
     del cols["contact"]
     assert not on_friction_cone(cols, "authors").any()
 
@@ -94,10 +109,11 @@ def test_the_collector_keeps_its_thresholds_and_cuts_at_the_first_rule() -> None
     n = 40
     cols = {"t": np.arange(n) * 1e-3, "run": np.repeat(np.arange(4.0), 10),
             "grf": np.full(n, 20.0), "tau2": np.zeros(n)}
-    cols["grf"][3] = COLLECTOR_MAX_GRF  # on the bound: kept
+    assert (COLLECTOR_MAX_GRF, COLLECTOR_MAX_TORQUE_STEP) == (80.0, 1.0)  # the authors' rules
+    cols["grf"][3] = 80.0  # on the bound: kept
     cols["tau2"][5:10] = COLLECTOR_MAX_TORQUE_STEP  # a step of exactly the bound: kept
     cols["grf"][14] = 0.0  # no contact column: zero GRF alone is flight
-    cols["grf"][26] = COLLECTOR_MAX_GRF + 0.01
+    cols["grf"][26] = 80.5
     cols["tau2"][28:30] = COLLECTOR_MAX_TORQUE_STEP + 0.01  # a later rule does not cut first
     cols["tau2"][30:] = 5.0  # a run's first row is no step, whatever the previous run held
     cols["tau2"][37:] = 5.0 + COLLECTOR_MAX_TORQUE_STEP + 0.01
@@ -106,6 +122,18 @@ def test_the_collector_keeps_its_thresholds_and_cuts_at_the_first_rule() -> None
     assert kept == [10, 4, 6, 7]
     assert cuts == {"whole": 1, "flight": 1, "grf": 1, "torque_step": 1}
     assert keep[30:37].all() and not keep[37:].any()
+    # Flight is contact below one half, or a GRF of zero or below (a little above is stance).
+    runs = np.repeat(np.arange(5.0), 10)
+    cols = {"t": np.arange(50) * 1e-3, "run": runs, "grf": np.full(50, 20.0),
+            "tau2": np.zeros(50), "contact": np.ones(50)}
+    cols["contact"][2] = 0.5
+    cols["contact"][14] = 0.2
+    cols["contact"][23] = 0.0
+    cols["grf"][31] = -1.0
+    cols["grf"][45] = 0.5
+    keep, cuts = collector_rows(cols)
+    assert [int(keep[a:a + 10].sum()) for a in range(0, 50, 10)] == [10, 4, 3, 1, 10]
+    assert cuts == {"whole": 2, "flight": 3, "grf": 0, "torque_step": 0}
 
 
 def test_warm_rows_wait_for_each_runs_own_history(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -133,6 +161,13 @@ def test_warm_rows_wait_for_each_runs_own_history(monkeypatch: pytest.MonkeyPatc
     assert np.flatnonzero(warm_rows("m", cols)).tolist() == [need, need + 1, need + 2]
     fake.BRIDGE_FEATURES = {"count": 3, "interval_ms": 5}
     assert np.flatnonzero(~warm_rows("m", cols)).tolist() == list(range(50))
+    # Rows are whole: a history of 10 ms at 3 ms a row needs 3 rows, 3 x 5 ms at 2 ms 7 rows.
+    model.update(stage1_features={"lags_ms": [10], "period_ms": 3}, bridge_features=None)
+    fake.BRIDGE_FEATURES = {"count": 1, "interval_ms": 5}
+    assert np.flatnonzero(~warm_rows("m", cols)).tolist() == [0, 1, 2]
+    model.update(stage1_features={"lags_ms": [0]},
+                 bridge_features={"count": 4, "interval_ms": 5, "period_ms": 2})
+    assert np.flatnonzero(~warm_rows("m", cols)).tolist() == list(range(7))
 
 
 def rows_params() -> RobotParams:
