@@ -99,8 +99,9 @@ def test_the_friction_cone_needs_contact_a_normal_force_and_the_edge() -> None:
             "grf": np.array([10.0, 10.0, 10.0, -10.0, 10.0, 0.5, 0.0]),
             "grf_x": np.array([edge, edge, -edge, -edge, edge * 0.999,
                                CONE_FRACTION * mu * 0.5, 0.0])}
-    assert on_friction_cone(cols, "authors").tolist() == [True, False, True, False, False, True,
-                                                          False]
+    cone = on_friction_cone(cols, "authors")
+    assert cone.dtype == bool  # a mask, not row numbers or counts
+    assert cone.tolist() == [True, False, True, False, False, True, False]
     del cols["contact"]
     assert not on_friction_cone(cols, "authors").any()
 
@@ -134,6 +135,11 @@ def test_the_collector_keeps_its_thresholds_and_cuts_at_the_first_rule() -> None
     keep, cuts = collector_rows(cols)
     assert [int(keep[a:a + 10].sum()) for a in range(0, 50, 10)] == [10, 4, 3, 1, 10]
     assert cuts == {"whole": 2, "flight": 3, "grf": 0, "torque_step": 0}
+    # A run's first row has no step: the second row's 2 N m step is the first cut.
+    cols = {"t": np.arange(10) * 1e-3, "grf": np.full(10, 20.0),
+            "tau2": np.array([0.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, -3.0])}
+    keep, cuts = collector_rows(cols)
+    assert keep.tolist() == [True] + [False] * 9 and cuts["torque_step"] == 1
 
 
 def test_warm_rows_wait_for_each_runs_own_history(monkeypatch: pytest.MonkeyPatch) -> None:
