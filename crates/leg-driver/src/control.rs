@@ -532,4 +532,273 @@ mod tests {
             fault::VELOCITY_LIMIT
         );
     }
+
+    /// Limits written out: hip [-1, 2] rad, knee [-2.5, -0.5] rad, 10 / 8 rad/s, 13 / 9 N m,
+    /// motors 5 N m, torque steps 0.1 / 0.2 N m.
+    fn plain_limits() -> Limits {
+        Limits {
+            joints: [
+                JointBounds {
+                    lower: -1.0,
+                    upper: 2.0,
+                    velocity: 10.0,
+                    torque: 13.0,
+                },
+                JointBounds {
+                    lower: -2.5,
+                    upper: -0.5,
+                    velocity: 8.0,
+                    torque: 9.0,
+                },
+            ],
+            motor_torque: [5.0, 5.0],
+            max_damping_kd: 0.3,
+            torque_step: [0.1, 0.2],
+        }
+    }
+
+    #[test]
+    fn host_pd_and_the_commands_it_sends() {
+        // hip 10 (0.3 - 0.1) + 2 (0.5 - 1) = 1; knee 10 (0.1 + 0.2) + 2 (0.5 + 1) = 6.
+        let tau = host_pd([0.1, -0.2], [1.0, -1.0], [0.3, 0.1], [0.5, 0.5], 10.0, 2.0);
+        assert!(
+            (tau[0] - 1.0).abs() < 1e-12 && (tau[1] - 6.0).abs() < 1e-12,
+            "{tau:?}"
+        );
+        let c = torque_command(-2.5);
+        assert_eq!(
+            c,
+            MotorCommand {
+                p_des: 0.0,
+                v_des: 0.0,
+                kp: 0.0,
+                kd: 0.0,
+                t_ff: -2.5,
+            }
+        );
+        let l = plain_limits();
+        assert_eq!(damping_command(0.1, &l).kd, 0.1);
+        assert_eq!(damping_command(1.0, &l).kd, 0.3);
+        assert_eq!(damping_command(-1.0, &l).kd, 0.0);
+        let d = damping_command(0.1, &l);
+        assert_eq!((d.p_des, d.v_des, d.kp, d.t_ff), (0.0, 0.0, 0.0, 0.0));
+        let tr = Transmission {
+            hip: crate::transmission::MotorAxis {
+                gear_ratio: 2.0,
+                ..Default::default()
+            },
+            knee: crate::transmission::MotorAxis {
+                gear_ratio: 3.0,
+                ..Default::default()
+            },
+            knee_coupling: 1.0,
+        };
+        assert_eq!(motor_gains(36.0, 18.0, &tr), [(9.0, 4.5), (4.0, 2.0)]);
+    }
+
+    #[test]
+    fn references_clamp_into_the_limits_and_nan_goes_to_the_middle() {
+        let l = plain_limits();
+        assert_eq!(clamp_reference([5.0, -3.0], &l), [2.0, -2.5]);
+        assert_eq!(clamp_reference([-5.0, 0.0], &l), [-1.0, -0.5]);
+        assert_eq!(clamp_reference([0.25, -1.0], &l), [0.25, -1.0]);
+        assert_eq!(clamp_reference([f64::NAN, f64::NAN], &l), [0.5, -1.5]);
+    }
+
+    #[test]
+    fn state_checks_at_their_boundaries() {
+        use fault::{NAN_INPUT, POSITION_LIMIT, VELOCITY_LIMIT};
+        let l = plain_limits();
+        // On a limit is within it; past it is a fault, on either joint, either side.
+        assert_eq!(check_state([-1.0, -0.5], [10.0, -8.0], &l), 0);
+        assert_eq!(check_state([2.0, -2.5], [-10.0, 8.0], &l), 0);
+        assert_eq!(check_state([2.01, -1.0], [0.0, 0.0], &l), POSITION_LIMIT);
+        assert_eq!(check_state([-1.01, -1.0], [0.0, 0.0], &l), POSITION_LIMIT);
+        assert_eq!(check_state([0.0, -0.49], [0.0, 0.0], &l), POSITION_LIMIT);
+        assert_eq!(check_state([0.0, -2.51], [0.0, 0.0], &l), POSITION_LIMIT);
+        assert_eq!(check_state([0.0, -1.0], [-10.1, 0.0], &l), VELOCITY_LIMIT);
+        assert_eq!(check_state([0.0, -1.0], [0.0, 8.1], &l), VELOCITY_LIMIT);
+        assert_eq!(
+            check_state([3.0, -1.0], [0.0, -9.0], &l),
+            POSITION_LIMIT | VELOCITY_LIMIT
+        );
+        // A joint with a NaN reading is only NaN; the other joint is still checked.
+        assert_eq!(check_state([5.0, -1.0], [f64::NAN, 0.0], &l), NAN_INPUT);
+        assert_eq!(
+            check_state([f64::INFINITY, 0.0], [0.0, 0.0], &l),
+            NAN_INPUT | POSITION_LIMIT
+        );
+        assert_eq!(
+            check_state([0.0, -1.0], [20.0, f64::NAN], &l),
+            NAN_INPUT | VELOCITY_LIMIT
+        );
+    }
+
+    #[test]
+    fn torques_are_clipped_per_joint_then_scaled_together_for_the_motors() {
+        let l = plain_limits();
+        let tr = Transmission::default();
+        // Within every limit: unchanged (motor hip = tau1 - tau2).
+        let (t, m, clipped) = limit_torques([2.0, 1.0], &l, &tr);
+        assert_eq!((t, m, clipped), ([2.0, 1.0], [1.0, 1.0], false));
+        // The joint limit less one torque step, each joint on its own.
+        let (t, _, clipped) = limit_torques(
+            [2.0, -50.0],
+            &Limits {
+                motor_torque: [100.0; 2],
+                ..l
+            },
+            &tr,
+        );
+        assert!(clipped);
+        assert!(
+            (t[0] - 2.0).abs() < 1e-12 && (t[1] + 8.8).abs() < 1e-12,
+            "{t:?}"
+        );
+        let (t, _, clipped) = limit_torques(
+            [20.0, 0.0],
+            &Limits {
+                motor_torque: [100.0; 2],
+                ..l
+            },
+            &tr,
+        );
+        assert!(clipped && (t[0] - 12.9).abs() < 1e-12, "{t:?}");
+        // Motor hip 8 - (-4) = 12 N m against 5: both joint torques scaled by 5/12.
+        let (t, m, clipped) = limit_torques([8.0, -4.0], &l, &tr);
+        assert!(clipped);
+        let s = 5.0 / 12.0;
+        assert!(
+            (t[0] - 8.0 * s).abs() < 1e-12 && (t[1] + 4.0 * s).abs() < 1e-12,
+            "{t:?}"
+        );
+        assert!(
+            (m[0] - 5.0).abs() < 1e-12 && (m[1] + 4.0 * s).abs() < 1e-12,
+            "{m:?}"
+        );
+        // Exactly at the motor limit is within it.
+        let (t, m, clipped) = limit_torques([5.0, 0.0], &l, &tr);
+        assert_eq!((t, m, clipped), ([5.0, 0.0], [5.0, 0.0], false));
+        // NaN: zero torque, clipped; infinite: clipped to the limit.
+        let (t, m, clipped) = limit_torques([f64::NAN, 1.0], &l, &tr);
+        assert!(
+            clipped && t == [0.0, 1.0] && m == [-1.0, 1.0],
+            "{t:?} {m:?}"
+        );
+        let (t, _, clipped) = limit_torques([f64::INFINITY, 0.0], &l, &tr);
+        assert!(clipped && (t[0] - 5.0).abs() < 1e-12, "{t:?}");
+        // A motor limit of zero leaves no torque at all.
+        let (t, m, clipped) = limit_torques(
+            [1.0, 1.0],
+            &Limits {
+                motor_torque: [0.0; 2],
+                ..l
+            },
+            &tr,
+        );
+        assert!(clipped && t == [0.0, 0.0] && m == [0.0, 0.0], "{t:?} {m:?}");
+    }
+
+    #[test]
+    fn limits_from_the_config_and_the_motor_models() {
+        use crate::units::{NewtonMetres, RadPerSec, Radians};
+        let j = |lo: f64, hi: f64, v: f64, t: f64| crate::config::JointLimits {
+            lower: Radians::si(lo),
+            upper: Radians::si(hi),
+            velocity: RadPerSec::si(v),
+            torque: NewtonMetres::si(t),
+        };
+        let cfg = LimitsConfig {
+            hip: j(-1.0, 2.0, 10.0, 13.0),
+            knee: j(-2.5, -0.5, 8.0, 9.0),
+        };
+        let r = MotorRanges {
+            t_min: -20.0,
+            t_max: 18.0,
+            ..crate::protocol::builtin_motor_models()[1].1
+        };
+        let r2 = MotorRanges {
+            t_min: -4.0,
+            t_max: 30.0,
+            ..r
+        };
+        let tr = Transmission::default();
+        let l = Limits::new(&cfg, [&r, &r2], &tr);
+        assert_eq!(l.joints, plain_limits().joints);
+        assert_eq!(l.motor_torque, [18.0, 4.0]);
+        // Fastest motor: the knee motor turns at q1' + q2' = 18 rad/s; the smallest torque
+        // limit is the knee motor's 4 N m: 0.5 4 / 18.
+        assert!((l.max_damping_kd - 0.5 * 4.0 / 18.0).abs() < 1e-15);
+        // One torque step of each motor: hip joint = t_hip + t_knee, knee joint = t_knee.
+        let (s1, s2) = (38.0 / 4095.0, 34.0 / 4095.0);
+        assert!((l.torque_step[0] - (s1 + s2)).abs() < 1e-15);
+        assert!((l.torque_step[1] - s2).abs() < 1e-15);
+    }
+
+    #[test]
+    fn motor_pd_tracks_a_near_reference_and_pulls_a_far_one_in_to_the_limit() {
+        let r = crate::protocol::builtin_motor_models()[0].1;
+        let l = Limits {
+            torque_step: [0.0; 2],
+            ..plain_limits()
+        };
+        let tr = Transmission::default();
+        let st = Steps::of(&r);
+        let seen = [
+            Seen { pos: 0.2, vel: 0.5 },
+            Seen {
+                pos: -0.9,
+                vel: 0.0,
+            },
+        ];
+        let windows = seen.map(|s| Window::around(&s, &st, 0.001));
+        let gains = [(20.0, 0.5), (10.0, 0.2)];
+        // Joint references whose motor targets are a small step from the reported state.
+        let q_d = [0.25, -1.1];
+        let (mp, mv) = (tr.motor_angles(q_d), tr.motor_rates([0.0, 0.0]));
+        let (cmds, tau, pulled) =
+            motor_pd_commands(seen, q_d, [0.0; 2], gains, windows, [&r, &r], &l, &tr);
+        assert!(!pulled);
+        let mut u = [0.0; 2];
+        for i in 0..2 {
+            assert!((cmds[i].p_des - mp[i]).abs() < 1e-12 && (cmds[i].v_des - mv[i]).abs() < 1e-12);
+            assert_eq!(
+                (cmds[i].kp, cmds[i].kd, cmds[i].t_ff),
+                (gains[i].0, gains[i].1, 0.0)
+            );
+            u[i] = gains[i].0 * (mp[i] - seen[i].pos) + gains[i].1 * (mv[i] - seen[i].vel);
+        }
+        let expect = tr.joint_torques(u);
+        assert!((tau[0] - expect[0]).abs() < 1e-12 && (tau[1] - expect[1]).abs() < 1e-12);
+        // A far reference: the targets move in by a common factor until the motor law, at the
+        // worst state of the window, reaches a joint's limit less the encoding steps.
+        let q_d = [1.9, -2.4];
+        let (cmds, tau, pulled) =
+            motor_pd_commands(seen, q_d, [0.0; 2], gains, windows, [&r, &r], &l, &tr);
+        assert!(pulled);
+        let mp = tr.motor_angles(q_d);
+        let frac = [0, 1].map(|i| (cmds[i].p_des - seen[i].pos) / (mp[i] - seen[i].pos));
+        assert!(
+            frac[0] > 0.0 && frac[0] < 1.0 && (frac[0] - frac[1]).abs() < 1e-9,
+            "{frac:?}"
+        );
+        let mut worst = [0.0f64; 2];
+        for corner in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
+            let tm = [0, 1].map(|i| {
+                let p = seen[i].pos + corner.0 * windows[i].dp;
+                let v = seen[i].vel + corner.1 * windows[i].dv;
+                cmds[i].kp * (cmds[i].p_des - p) + cmds[i].kd * (cmds[i].v_des - v)
+            });
+            let tj = tr.joint_torques(tm);
+            for k in 0..2 {
+                worst[k] = worst[k].max(tj[k].abs());
+            }
+        }
+        let ratio = (worst[0] / 13.0).max(worst[1] / 9.0);
+        assert!(ratio <= 1.0 && ratio > 0.95, "{worst:?}");
+        assert!(
+            tau[0].abs() <= 13.0 && tau[1].abs() <= 9.0 && tau[0].abs() > 5.0,
+            "{tau:?}"
+        );
+    }
 }
