@@ -1,14 +1,15 @@
 """Summarise a `scripts/mutants` run: caught / missed / equivalent per file.
 
-Usage: python scripts/mutants_report.py OUT_DIR EQUIVALENTS_MD
+Usage: python scripts/mutants_report.py OUT_DIR EQUIVALENTS_MD [FILE ...]
 
 Reads, for each Rust file, cargo-mutants' lists `OUT_DIR/rust/<file>/mutants.out/
 {caught,missed,timeout,unviable,previously_caught}.txt` and those of the earlier rounds kept
 under `OUT_DIR/rust/<file>/rounds/*/` (a later round's outcome of a mutant wins: a rerun after
 new tests turns a miss into a catch), and the cosmic-ray dumps `OUT_DIR/*.jsonl`, and the hand-written mutants of `OUT_DIR/targeted.tsv`. A missed
 mutant is excused only when its description appears, in backticks, in EQUIVALENTS_MD (with the
-reason it cannot change behaviour). Exit 0 when every missed mutant is excused, 1 otherwise or
-when there is nothing to report.
+reason it cannot change behaviour). FILEs are the files a complete run covers: one with no
+outcome at all is reported as not run. Exit 0 when every missed mutant is excused and every
+FILE was run, 1 otherwise or when there is nothing to report.
 """
 
 from __future__ import annotations
@@ -89,10 +90,10 @@ def equivalents(md: Path) -> list[re.Pattern[str]]:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 2 or argv[0] in ("-h", "--help"):
+    if len(argv) < 2 or argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0 if argv and argv[0] in ("-h", "--help") else 2
-    out, md = Path(argv[0]), Path(argv[1])
+    out, md, expected = Path(argv[0]), Path(argv[1]), argv[2:]
     found = rust_outcomes(out) + python_outcomes(out) + targeted_outcomes(out)
     if not found:
         print(f"mutants: no results under {out} (run scripts/mutants first)", file=sys.stderr)
@@ -106,14 +107,20 @@ def main(argv: list[str]) -> int:
         elif kind in ("missed", "not run"):
             unexcused.append(desc)
         table[file][kind] += 1
+    never = [f for f in expected if f not in table]
     cols = ("caught", "missed", "equivalent", "timeout", "unviable", "not run")
     print(f"{'file':<45}" + "".join(f"{c:>11}" for c in cols))
     for file in sorted(table):
         print(f"{file:<45}" + "".join(f"{table[file][c]:>11}" for c in cols))
+    for file in never:
+        print(f"{file:<45}" + "".join(f"{'-':>11}" for _ in cols[:-1]) + f"{'all':>11}")
     for desc in unexcused:
         print(f"missed: {desc}")
-    if unexcused:
-        print(f"mutants: {len(unexcused)} missed and not listed as equivalent in {md}")
+    if never:
+        print(f"mutants: {len(never)} file(s) never run: {' '.join(never)}")
+    if unexcused or never:
+        if unexcused:
+            print(f"mutants: {len(unexcused)} missed and not listed as equivalent in {md}")
         return 1
     print("mutants: every mutant caught or listed as equivalent")
     return 0
