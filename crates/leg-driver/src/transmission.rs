@@ -235,6 +235,9 @@ mod tests {
         // Rates: hip 1 * 3 = 3; knee (0.5 + 2) 2 (-1) = -5.
         assert!(close(t.motor_rates([1.0, 2.0]), [3.0, -5.0]));
         assert!(close(t.joint_rates([3.0, -5.0]), [1.0, 2.0]));
+        // A hip rate other than 1 (knee (0.5 2 + 2) 2 (-1) = -6; back: 3 - 0.5 2 = 2).
+        assert!(close(t.motor_rates([2.0, 2.0]), [6.0, -6.0]));
+        assert!(close(t.joint_rates([6.0, -6.0]), [2.0, 2.0]));
         // Torques: hip (2 - 0.5 (-4)) / 3 = 4/3; knee -4 (-1) / 2 = 2.
         assert!(close(t.motor_torques([2.0, -4.0]), [4.0 / 3.0, 2.0]));
         assert!(close(t.joint_torques([4.0 / 3.0, 2.0]), [2.0, -4.0]));
