@@ -443,6 +443,8 @@ mod tests {
             ..w
         };
         assert_eq!(motor_torque_bounds(&c, &seen, &wide), unbounded);
+        let undefined = Window { dp: f64::NAN, ..w };
+        assert_eq!(motor_torque_bounds(&c, &seen, &undefined), unbounded);
         let inf_t = MotorCommand {
             t_ff: f64::INFINITY,
             ..c
