@@ -344,6 +344,14 @@ mod tests {
         assert!(guard_commands([&p, &p], [1, 2], &mut frames, &c).acted());
         let hip = p.decode_command(&frames[0]).unwrap().1;
         assert_eq!((hip.kp, hip.kd), (0.0, 0.0));
+        // The feed-forward stays (scaled at most), the gains on a known state too.
+        assert!(
+            hip.t_ff > 0.4 && hip.t_ff <= 0.5 + Steps::of(&r).t,
+            "{}",
+            hip.t_ff
+        );
+        let knee = p.decode_command(&frames[1]).unwrap().1;
+        assert!(knee.kp > 9.0, "{knee:?}");
     }
 
     #[test]
@@ -474,6 +482,32 @@ mod tests {
         };
         let b = joint_torque_bounds([(1.0, 2.0), (f64::NEG_INFINITY, f64::INFINITY)], &direct);
         assert_eq!(b[0], (1.0, 2.0));
+    }
+
+    #[test]
+    fn a_command_exactly_at_the_limit_goes_out_untouched() {
+        let r = builtin_motor_models()[0].1;
+        let p = MitProtocol::new(r);
+        let tr = Transmission::default();
+        let seen = [Seen { pos: 0.0, vel: 0.0 }; 2];
+        let cmd = MotorCommand {
+            t_ff: 5.0,
+            ..Default::default()
+        };
+        let mut frames = [p.encode_command(1, &cmd), p.encode_command(2, &cmd)];
+        let sent = [0, 1].map(|i| p.decode_command(&frames[i]).unwrap().1);
+        // The hip joint gets both feed-forwards: make that exactly its limit.
+        let peak = (sent[0].t_ff + sent[1].t_ff).abs();
+        let c = GuardContext {
+            limit: [peak, 13.0],
+            ..ctx(&tr, seen, &r)
+        };
+        let before = frames;
+        assert_eq!(
+            guard_commands([&p, &p], [1, 2], &mut frames, &c),
+            Verdict::Within
+        );
+        assert_eq!(frames, before);
     }
 
     #[test]
