@@ -294,6 +294,14 @@ mod tests {
         assert!(matches!(v, Verdict::Limited(s) if s < 0.2), "{v:?}");
         let d = [0, 1].map(|i| p.decode_command(&frames[i]).unwrap().1);
         assert!(worst_ratio(&d, &c) <= 1.0 + SLACK);
+        // kp, kd and the feed-forward scale together (to the encoding's steps, once a round).
+        let Verdict::Limited(s) = v else { panic!() };
+        let st = Steps::of(&r);
+        for k in d {
+            assert!((k.kp - 100.0 * s).abs() <= 12.0 * st.kp, "{k:?} {s}");
+            assert!((k.kd - s).abs() <= 12.0 * st.kd, "{k:?} {s}");
+            assert_eq!(k.p_des, d[0].p_des);
+        }
         // A small command passes untouched.
         let small = MotorCommand {
             t_ff: 1.0,
