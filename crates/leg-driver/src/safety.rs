@@ -519,6 +519,34 @@ mod tests {
     }
 
     #[test]
+    fn a_scaled_command_that_decodes_exactly_onto_the_limit_is_sent() {
+        use crate::protocol::mit::uint_to_float;
+        // The knee joint takes the knee motor's torque alone. Its limit is the torque of code
+        // 1956 (2.011 N m in the seed model's 45 N m range): 0.995 of it decodes back onto
+        // that code, so the scaled command sits exactly at the limit, which fits.
+        let r = builtin_motor_models()[0].1;
+        let p = MitProtocol::new(r);
+        let tr = Transmission::default();
+        let seen = [Seen { pos: 0.0, vel: 0.0 }; 2];
+        let lim = -uint_to_float(1956, r.t_min, r.t_max, 12);
+        let c = GuardContext {
+            limit: [13.0, lim],
+            ..ctx(&tr, seen, &r)
+        };
+        let knee = MotorCommand {
+            t_ff: -5.0,
+            ..Default::default()
+        };
+        let mut frames = [
+            p.encode_command(1, &MotorCommand::default()),
+            p.encode_command(2, &knee),
+        ];
+        let v = guard_commands([&p, &p], [1, 2], &mut frames, &c);
+        assert!(matches!(v, Verdict::Limited(_)), "{v:?}");
+        assert_eq!(p.decode_command(&frames[1]).unwrap().1.t_ff, -lim);
+    }
+
+    #[test]
     fn a_feed_forward_over_the_limit_is_scaled_to_just_within_it() {
         let r = builtin_motor_models()[0].1;
         let p = MitProtocol::new(r);
