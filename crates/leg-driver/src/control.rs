@@ -800,5 +800,19 @@ mod tests {
             tau[0].abs() <= 13.0 && tau[1].abs() <= 9.0 && tau[0].abs() > 5.0,
             "{tau:?}"
         );
+        // Gains too stiff for the window: scaled down, and the torques returned are still the
+        // law of the commands sent, at the reported state.
+        let stiff = [(5000.0, 50.0), (4000.0, 40.0)];
+        let (cmds, tau, pulled) =
+            motor_pd_commands(seen, q_d, [0.0; 2], stiff, windows, [&r, &r], &l, &tr);
+        assert!(pulled && cmds[0].kp < 5000.0, "{cmds:?}");
+        let law = [0, 1].map(|i| {
+            cmds[i].kp * (cmds[i].p_des - seen[i].pos) + cmds[i].kd * (cmds[i].v_des - seen[i].vel)
+        });
+        let expect = tr.joint_torques(law);
+        assert!(
+            (tau[0] - expect[0]).abs() < 1e-9 && (tau[1] - expect[1]).abs() < 1e-9,
+            "{tau:?} {expect:?}"
+        );
     }
 }
