@@ -736,6 +736,39 @@ mod tests {
     }
 
     #[test]
+    fn motor_pd_with_no_room_at_all_sends_no_torque() {
+        // A limit below one torque step of the motors: gains and targets all give way, and
+        // the torques reported are zero (not undefined).
+        let r = crate::protocol::builtin_motor_models()[0].1;
+        let mut l = plain_limits();
+        l.joints[0].torque = 0.01;
+        l.joints[1].torque = 0.01;
+        let tr = Transmission::default();
+        let st = Steps::of(&r);
+        let seen = [
+            Seen { pos: 0.2, vel: 0.5 },
+            Seen {
+                pos: -0.9,
+                vel: 0.0,
+            },
+        ];
+        let windows = seen.map(|s| Window::around(&s, &st, 0.001));
+        let (cmds, tau, pulled) = motor_pd_commands(
+            seen,
+            [0.3, -1.0],
+            [0.0; 2],
+            [(20.0, 0.5); 2],
+            windows,
+            [&r, &r],
+            &l,
+            &tr,
+        );
+        assert!(pulled);
+        assert_eq!(tau, [0.0, 0.0]);
+        assert!(cmds.iter().all(|c| c.kp == 0.0 && c.kd == 0.0), "{cmds:?}");
+    }
+
+    #[test]
     fn motor_pd_tracks_a_near_reference_and_pulls_a_far_one_in_to_the_limit() {
         let r = crate::protocol::builtin_motor_models()[0].1;
         let l = Limits {
