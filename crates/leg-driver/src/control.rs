@@ -848,4 +848,47 @@ mod tests {
             "{tau:?} {expect:?}"
         );
     }
+
+    #[test]
+    fn motor_pd_scales_stiff_gains_to_just_under_the_limit() {
+        // Gains the window cannot take: the scaled gains alone, at the window's worst state,
+        // reach the binding joint's limit less the fixed encoding steps, and never pass it
+        // (the scale keeps a margin of 1e-9 of it below, not above).
+        let r = crate::protocol::builtin_motor_models()[0].1;
+        let l = plain_limits();
+        let tr = Transmission::default();
+        let st = Steps::of(&r);
+        let seen = [
+            Seen { pos: 0.2, vel: 0.5 },
+            Seen {
+                pos: -0.9,
+                vel: 0.0,
+            },
+        ];
+        let windows = seen.map(|s| Window::around(&s, &st, 0.001));
+        let stiff = [(5000.0, 50.0), (4000.0, 40.0)];
+        let q_d = [0.25, -1.1];
+        let (cmds, _, pulled) =
+            motor_pd_commands(seen, q_d, [0.0; 2], stiff, windows, [&r, &r], &l, &tr);
+        assert!(pulled);
+        let f = cmds[0].kp / stiff[0].0;
+        assert!(f > 0.0 && f < 1.0, "{cmds:?}");
+        for i in 0..2 {
+            assert!((cmds[i].kp - f * stiff[i].0).abs() <= 1e-12 * stiff[i].0);
+            assert!((cmds[i].kd - f * stiff[i].1).abs() <= 1e-12 * stiff[i].1);
+        }
+        let (mp, mv) = (tr.motor_angles(q_d), tr.motor_rates([0.0; 2]));
+        let cols = [tr.joint_torques([1.0, 0.0]), tr.joint_torques([0.0, 1.0])];
+        let at_joint = |j: usize, x: [f64; 2]| cols[0][j].abs() * x[0] + cols[1][j].abs() * x[1];
+        let r_gain = [0, 1]
+            .map(|i| cmds[i].kp * (windows[i].dp + st.p) + cmds[i].kd * (windows[i].dv + st.v));
+        let r_fixed = [0, 1].map(|i| {
+            st.kp * (mp[i] - seen[i].pos).abs() + st.kd * (mv[i] - seen[i].vel).abs() + st.t
+        });
+        let fill =
+            [0, 1].map(|j| at_joint(j, r_gain) / (l.joints[j].torque - at_joint(j, r_fixed)));
+        let binding = fill[0].max(fill[1]);
+        assert!(fill.iter().all(|&x| x < 1.0), "{fill:?}");
+        assert!(binding > 1.0 - 2e-9, "{fill:?}");
+    }
 }
