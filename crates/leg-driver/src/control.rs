@@ -735,16 +735,10 @@ mod tests {
         assert!((l.torque_step[1] - s2).abs() < 1e-15);
     }
 
-    #[test]
-    fn motor_pd_with_no_room_at_all_sends_no_torque() {
-        // A limit below one torque step of the motors: gains and targets all give way, and
-        // the torques reported are zero (not undefined).
-        let r = crate::protocol::builtin_motor_models()[0].1;
-        let mut l = plain_limits();
-        l.joints[0].torque = 0.01;
-        l.joints[1].torque = 0.01;
-        let tr = Transmission::default();
-        let st = Steps::of(&r);
+    /// The leg the motor-PD tests command: the default transmission, the encoding steps of
+    /// motor model `r`, a reported state per motor and the window one 1 ms period allows.
+    fn motor_pd_leg(r: &MotorRanges) -> (Transmission, Steps, [Seen; 2], [Window; 2]) {
+        let st = Steps::of(r);
         let seen = [
             Seen { pos: 0.2, vel: 0.5 },
             Seen {
@@ -753,6 +747,18 @@ mod tests {
             },
         ];
         let windows = seen.map(|s| Window::around(&s, &st, 0.001));
+        (Transmission::default(), st, seen, windows)
+    }
+
+    #[test]
+    fn motor_pd_with_no_room_at_all_sends_no_torque() {
+        // A limit below one torque step of the motors: gains and targets all give way, and
+        // the torques reported are zero (not undefined).
+        let r = crate::protocol::builtin_motor_models()[0].1;
+        let mut l = plain_limits();
+        l.joints[0].torque = 0.01;
+        l.joints[1].torque = 0.01;
+        let (tr, _, seen, windows) = motor_pd_leg(&r);
         let (cmds, tau, pulled) = motor_pd_commands(
             seen,
             [0.3, -1.0],
@@ -775,16 +781,7 @@ mod tests {
             torque_step: [0.0; 2],
             ..plain_limits()
         };
-        let tr = Transmission::default();
-        let st = Steps::of(&r);
-        let seen = [
-            Seen { pos: 0.2, vel: 0.5 },
-            Seen {
-                pos: -0.9,
-                vel: 0.0,
-            },
-        ];
-        let windows = seen.map(|s| Window::around(&s, &st, 0.001));
+        let (tr, _, seen, windows) = motor_pd_leg(&r);
         let gains = [(20.0, 0.5), (10.0, 0.2)];
         // Joint references whose motor targets are a small step from the reported state.
         let q_d = [0.25, -1.1];
@@ -856,16 +853,7 @@ mod tests {
         // (the scale keeps a margin of 1e-9 of it below, not above).
         let r = crate::protocol::builtin_motor_models()[0].1;
         let l = plain_limits();
-        let tr = Transmission::default();
-        let st = Steps::of(&r);
-        let seen = [
-            Seen { pos: 0.2, vel: 0.5 },
-            Seen {
-                pos: -0.9,
-                vel: 0.0,
-            },
-        ];
-        let windows = seen.map(|s| Window::around(&s, &st, 0.001));
+        let (tr, st, seen, windows) = motor_pd_leg(&r);
         let stiff = [(5000.0, 50.0), (4000.0, 40.0)];
         let q_d = [0.25, -1.1];
         let (cmds, _, pulled) =
