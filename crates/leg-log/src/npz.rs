@@ -209,6 +209,22 @@ fn put32(out: &mut Vec<u8>, v: u32) {
     out.extend_from_slice(&v.to_le_bytes());
 }
 
+/// The fields a member's local header and its central directory record share, from "version
+/// needed" to the extra field's length: stored (no compression), no flags, the fixed time
+/// stamp, the CRC-32, `size` bytes both compressed and not, a name of `name_len` bytes.
+fn put_member_fields(out: &mut Vec<u8>, crc: u32, size: u32, name_len: u16) {
+    put16(out, VERSION_NEEDED);
+    put16(out, 0); // flags
+    put16(out, 0); // stored
+    put16(out, DOS_TIME);
+    put16(out, DOS_DATE);
+    put32(out, crc);
+    put32(out, size);
+    put32(out, size);
+    put16(out, name_len);
+    put16(out, 0); // extra field
+}
+
 impl NpzStream {
     /// True when a log of `names.len()` columns of `rows` rows fits the archive
     /// [`NpzStream`] writes (no zip64: every member and the archive under 4 GiB);
@@ -364,31 +380,13 @@ impl NpzStream {
             let name_len = entry.member.len() as u16;
             let mut local = Vec::with_capacity(LOCAL_HEADER as usize + entry.member.len());
             put32(&mut local, 0x0403_4b50);
-            put16(&mut local, VERSION_NEEDED);
-            put16(&mut local, 0); // flags
-            put16(&mut local, 0); // stored
-            put16(&mut local, DOS_TIME);
-            put16(&mut local, DOS_DATE);
-            put32(&mut local, crc);
-            put32(&mut local, size);
-            put32(&mut local, size);
-            put16(&mut local, name_len);
-            put16(&mut local, 0); // extra field
+            put_member_fields(&mut local, crc, size, name_len);
             local.extend_from_slice(entry.member.as_bytes());
             local.extend_from_slice(&entry.npy_header);
             write_at(&self.file, &local, entry.offset).map_err(|e| self.staged.io(e))?;
             put32(&mut directory, 0x0201_4b50);
             put16(&mut directory, VERSION_MADE_BY);
-            put16(&mut directory, VERSION_NEEDED);
-            put16(&mut directory, 0); // flags
-            put16(&mut directory, 0); // stored
-            put16(&mut directory, DOS_TIME);
-            put16(&mut directory, DOS_DATE);
-            put32(&mut directory, crc);
-            put32(&mut directory, size);
-            put32(&mut directory, size);
-            put16(&mut directory, name_len);
-            put16(&mut directory, 0); // extra field
+            put_member_fields(&mut directory, crc, size, name_len);
             put16(&mut directory, 0); // comment
             put16(&mut directory, 0); // disk
             put16(&mut directory, 0); // internal attributes
