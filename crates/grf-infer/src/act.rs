@@ -1,8 +1,10 @@
 //! Activation functions: names, exact references and the fast f32 forms the engine uses.
 //!
-//! The fast forms share one exponential ([`exp_fast`]): `e^x = 2^n 2^f` with `n` the nearest
-//! integer to `x log2(e)` (assembled in the exponent bits) and a degree-6 polynomial for `2^f`,
-//! evaluated with Estrin's scheme for a short dependency chain. Swish is `x / (1 + e^-x)`
+//! The fast forms share one exponential ([`exp_fast`]): `e^x = 2^(m/8) 2^(g/8)` with `m` the
+//! nearest integer to `8 x log2(e)`, `2^(m/8)` from an 8-entry table (one register in the SIMD
+//! forms) with `m >> 3` added to its exponent bits, and a cubic for `2^(g/8)`: a swish takes 7
+//! multiplies and multiply-adds, where a degree-6 polynomial for `2^f` took 11, on the two ports
+//! the layers' multiply-adds also need. Swish is `x / (1 + e^-x)`
 //! with one exact division; its error bound is in [`swish_fast`] and tested.
 
 /// The activation applied after every linear layer except the last.
@@ -76,46 +78,50 @@ pub(crate) const LOG2E: f32 = std::f32::consts::LOG2_E;
 pub(crate) const SWISH_LINEAR: f32 = 87.0;
 pub(crate) const EXP_MIN: f32 = -87.0;
 pub(crate) const EXP_MAX: f32 = 87.0;
-/// `1.5 * 2^23 + 127`: adding it rounds to an integer and leaves `n + 127` in the low mantissa bits.
-pub(crate) const ROUND_MAGIC: f32 = 12_583_039.0;
-/// `2^f` on `|f| <= 1/2`, lowest degree first: relative-error least squares on Chebyshev nodes,
-/// max relative error 1.6e-8 in exact arithmetic (about 1e-7 evaluated in f32).
-pub(crate) const EXP2_C: [f32; 7] = [
+/// `1.5 * 2^23`: adding it to `|t| < 2^22` rounds `t` to an integer `m` and leaves `m` (two's
+/// complement) in the low mantissa bits.
+pub(crate) const ROUND_MAGIC: f32 = 12_582_912.0;
+/// `2^(i/8)` for `i = 0..8`: the table of the fast exponential (one 8-lane register, indexed
+/// by the low three bits of the rounded `8 x log2(e)`).
+pub(crate) const EXP2_EIGHTHS: [f32; 8] = [
     1.0,
-    std::f32::consts::LN_2,
-    0.240_226_46,
-    0.055_503_29,
-    0.009_618_52,
-    0.001_339_986,
-    0.000_153_375_77,
+    1.090_507_7,
+    1.189_207_1,
+    1.296_839_6,
+    std::f32::consts::SQRT_2,
+    1.542_210_8,
+    1.681_792_8,
+    1.834_008,
 ];
+/// `2^(g/8) = 1 + c0 g + c1 g^2 + c2 g^3` on `|g| <= 1/2`: relative minimax (Lawson), max
+/// relative error 2.6e-8 in exact arithmetic, 9e-8 evaluated in f32.
+pub(crate) const EXP2_C: [f32; 3] = [0.086_643_405, 0.003_754_025_6, 0.000_108_391_06];
 
-/// `2^f` for `|f| <= 1/2` (Estrin's scheme, the same order as the SIMD form).
+/// `2^(g/8)` for `|g| <= 1/2`: `(1 + c0 g) + (c1 + c2 g) g^2` (Estrin: two multiply-adds deep
+/// instead of three; the same order as the SIMD forms).
 #[inline(always)]
-pub(crate) fn exp2_poly(f: f32) -> f32 {
+pub(crate) fn exp2_poly(g: f32) -> f32 {
     let c = &EXP2_C;
-    let f2 = f * f;
-    let a = c[1] * f + c[0];
-    let b = c[3] * f + c[2];
-    let d = c[5] * f + c[4];
-    let f4 = f2 * f2;
-    let d = c[6] * f2 + d;
-    let ab = b * f2 + a;
-    d * f4 + ab
+    let a = c[0] * g + 1.0;
+    let b = c[2] * g + c[1];
+    b * (g * g) + a
 }
 
-/// Fast `e^x` in f32: `2^n * 2^f` with `x log2(e) = n + f`, `n` an integer, `|f| <= 1/2`.
-/// Relative error below `2e-7 + 8e-8 |x|` on `[-87, 87]` (tested; the second term is the rounding of
-/// `x log2(e)`); arguments outside are clamped. NaN stays NaN.
+/// Fast `e^x` in f32: `2^(m/8) * 2^(g/8)` with `8 x log2(e) = m + g`, `m` an integer, `|g| <=
+/// 1/2`; `2^(m/8) = 2^(m >> 3) * 2^((m & 7) / 8)`, a table entry with `m >> 3` added to its
+/// exponent bits. Relative error below `2e-7 + 8e-8 |x|` on `[-87, 87]` (tested; the second term
+/// is the rounding of `x log2(e)`); arguments outside are clamped. NaN stays NaN.
 #[inline(always)]
 pub fn exp_fast(x: f32) -> f32 {
     let x = x.clamp(EXP_MIN, EXP_MAX);
-    let t = x * LOG2E;
-    let n = t.round_ties_even();
-    let f = t - n;
-    // n is in [-126, 126] after the clamp: a normal power of two.
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
-    exp2_poly(f) * scale
+    let t = x * (8.0 * LOG2E);
+    let m = t.round_ties_even();
+    let g = t - m;
+    // |m| <= 1004 after the clamp: m >> 3 in [-126, 125], a normal power of two.
+    let m = m as i32;
+    let entry = EXP2_EIGHTHS[(m & 7) as usize].to_bits();
+    let scale = f32::from_bits(entry.wrapping_add(((m >> 3) << 23) as u32));
+    exp2_poly(g) * scale
 }
 
 /// Fast swish (SiLU) `x / (1 + e^-x)` in f32; `max(x, 0)` beyond `|x| > 87`.

@@ -355,7 +355,7 @@ mod portable {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{Kind, Layer};
-    use crate::act::{Activation, EXP_MIN, EXP2_C, LOG2E, ROUND_MAGIC, SWISH_LINEAR};
+    use crate::act::{Activation, EXP_MIN, EXP2_C, EXP2_EIGHTHS, LOG2E, ROUND_MAGIC, SWISH_LINEAR};
     use std::arch::x86_64::*;
 
     /// # Safety
@@ -615,23 +615,18 @@ mod avx2 {
         }
     }
 
-    /// `2^f` (Estrin), as `act::exp2_poly`.
+    /// `2^(g/8)` (Estrin), as `act::exp2_poly`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    fn exp2_poly8(f: __m256) -> __m256 {
+    fn exp2_poly8(g: __m256) -> __m256 {
         let c = |i: usize| _mm256_set1_ps(EXP2_C[i]);
-        let f2 = _mm256_mul_ps(f, f);
-        let a = _mm256_fmadd_ps(c(1), f, c(0));
-        let b = _mm256_fmadd_ps(c(3), f, c(2));
-        let d = _mm256_fmadd_ps(c(5), f, c(4));
-        let f4 = _mm256_mul_ps(f2, f2);
-        let d = _mm256_fmadd_ps(c(6), f2, d);
-        let ab = _mm256_fmadd_ps(b, f2, a);
-        _mm256_fmadd_ps(d, f4, ab)
+        let a = _mm256_fmadd_ps(c(0), g, _mm256_set1_ps(1.0));
+        let b = _mm256_fmadd_ps(c(2), g, c(1));
+        let g2 = _mm256_mul_ps(g, g);
+        _mm256_fmadd_ps(b, g2, a)
     }
 
-    /// `e^(k x)` for `|k x| <= 87` (caller clamps or masks): magic-number rounding, the exponent
-    /// taken from the rounded sum's low bits.
+    /// `e^(k x)` for `|k x| <= 87` (caller clamps or masks), as `act::exp_fast`.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     fn exp_scaled8(x: __m256, k: f32) -> __m256 {
@@ -639,17 +634,29 @@ mod avx2 {
         _mm256_mul_ps(p, scale)
     }
 
-    /// `e^(k x)` as its two factors `(2^f, 2^n)`, for `|k x| <= 87` (as `exp_scaled8`).
+    /// `e^(k x)` as its two factors `(2^(g/8), 2^(m/8))`, for `|k x| <= 87` (as `exp_scaled8`):
+    /// `m` rounded by the magic number, `2^((m & 7)/8)` picked from the table register by the
+    /// low bits of the rounded sum (`vpermps` reads only those), `m >> 3` added to its exponent.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     fn exp_parts8(x: __m256, k: f32) -> (__m256, __m256) {
-        let kl = _mm256_set1_ps(k * LOG2E);
+        let kl = _mm256_set1_ps(8.0 * k * LOG2E);
         let magic = _mm256_set1_ps(ROUND_MAGIC);
         let tm = _mm256_fmadd_ps(x, kl, magic);
-        let n = _mm256_sub_ps(tm, magic);
-        let f = _mm256_fmsub_ps(x, kl, n);
-        let scale = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_castps_si256(tm)));
-        (exp2_poly8(f), scale)
+        let m = _mm256_sub_ps(tm, magic);
+        let g = _mm256_fmsub_ps(x, kl, m);
+        let bits = _mm256_castps_si256(tm);
+        // SAFETY: EXP2_EIGHTHS holds 8 values (unaligned load).
+        let table = unsafe { _mm256_loadu_ps(EXP2_EIGHTHS.as_ptr()) };
+        let entry = _mm256_castps_si256(_mm256_permutevar8x32_ps(table, bits));
+        // (m << 20) with m's low 3 bits cleared is (m >> 3) << 23 (the magic's own bits shift
+        // out); sign bit included, so the integer add also lowers the exponent for m < 0.
+        let high = _mm256_and_si256(
+            _mm256_slli_epi32::<20>(bits),
+            _mm256_set1_epi32(0xFF80_0000_u32 as i32),
+        );
+        let scale = _mm256_castsi256_ps(_mm256_add_epi32(entry, high));
+        (exp2_poly8(g), scale)
     }
 
     /// Swish on 8 lanes: `x / (1 + e^-x)`, `max(x, 0)` where `|x| > 87` (blend, off the
@@ -709,7 +716,7 @@ mod avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::{Kind, Layer, avx2};
-    use crate::act::{Activation, EXP2_C, LOG2E, ROUND_MAGIC, SWISH_LINEAR};
+    use crate::act::{Activation, EXP2_C, EXP2_EIGHTHS, LOG2E, ROUND_MAGIC, SWISH_LINEAR};
     use std::arch::x86_64::*;
 
     /// # Safety
@@ -823,26 +830,34 @@ mod avx512 {
         }
     }
 
-    /// Swish on 16 lanes, the same formula as `avx2::swish8`.
+    /// Swish on 16 lanes, the same formula as `avx2::swish8` (the table in the low half of a
+    /// 16-lane `vpermps` index space, read twice).
     #[target_feature(enable = "avx512f,avx2,fma")]
     #[inline]
     fn swish16(x: __m512) -> __m512 {
         let c = |i: usize| _mm512_set1_ps(EXP2_C[i]);
         let big = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(_mm512_abs_ps(x), _mm512_set1_ps(SWISH_LINEAR));
-        let kl = _mm512_set1_ps(-LOG2E);
+        let kl = _mm512_set1_ps(-8.0 * LOG2E);
         let magic = _mm512_set1_ps(ROUND_MAGIC);
         let tm = _mm512_fmadd_ps(x, kl, magic);
-        let n = _mm512_sub_ps(tm, magic);
-        let f = _mm512_fmsub_ps(x, kl, n);
-        let scale = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_castps_si512(tm)));
-        let f2 = _mm512_mul_ps(f, f);
-        let a = _mm512_fmadd_ps(c(1), f, c(0));
-        let b = _mm512_fmadd_ps(c(3), f, c(2));
-        let d = _mm512_fmadd_ps(c(5), f, c(4));
-        let f4 = _mm512_mul_ps(f2, f2);
-        let d = _mm512_fmadd_ps(c(6), f2, d);
-        let ab = _mm512_fmadd_ps(b, f2, a);
-        let p = _mm512_fmadd_ps(d, f4, ab);
+        let m = _mm512_sub_ps(tm, magic);
+        let g = _mm512_fmsub_ps(x, kl, m);
+        let bits = _mm512_castps_si512(tm);
+        let t = &EXP2_EIGHTHS;
+        let table = _mm512_setr_ps(
+            t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[0], t[1], t[2], t[3], t[4], t[5],
+            t[6], t[7],
+        );
+        // vpermps reads 4 index bits: entries 8..16 repeat 0..8, so the low 3 bits pick.
+        let entry = _mm512_castps_si512(_mm512_permutexvar_ps(bits, table));
+        let high = _mm512_and_si512(
+            _mm512_slli_epi32::<20>(bits),
+            _mm512_set1_epi32(0xFF80_0000_u32 as i32),
+        );
+        let scale = _mm512_castsi512_ps(_mm512_add_epi32(entry, high));
+        let a = _mm512_fmadd_ps(c(0), g, _mm512_set1_ps(1.0));
+        let b = _mm512_fmadd_ps(c(2), g, c(1));
+        let p = _mm512_fmadd_ps(b, _mm512_mul_ps(g, g), a);
         let s = _mm512_div_ps(x, _mm512_fmadd_ps(p, scale, _mm512_set1_ps(1.0)));
         _mm512_mask_blend_ps(big, s, _mm512_max_ps(_mm512_setzero_ps(), x))
     }

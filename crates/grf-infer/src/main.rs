@@ -57,6 +57,27 @@ enum Cmd {
     },
 }
 
+/// Stage 1 of the paper's shapes (9 x 32 swish, the authors' 14 feature columns) with random
+/// weights: the bench's stand-in where no stage 1 is given.
+fn paper_stage1() -> Result<Stage1Net> {
+    Ok(Stage1Net {
+        mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1)?,
+        features: Stage1Features::authors(),
+        prior: None,
+        output_min: None,
+    })
+}
+
+/// Print `text` and a newline on standard output; a closed pipe (`grf-infer info M | head`)
+/// ends the output quietly instead of failing.
+fn print_out(text: impl std::fmt::Display) -> Result<()> {
+    use std::io::Write;
+    match writeln!(std::io::stdout().lock(), "{text}") {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
+}
+
 fn timing_json(t: &Timing) -> serde_json::Value {
     json!({"median_ns": t.median_ns, "p99_ns": t.p99_ns, "min_ns": t.min_ns})
 }
@@ -72,21 +93,21 @@ fn bench(
     let (mut s1, mut b, source) = match &model {
         Some(p) => {
             let m = ModelFile::from_file(p)?;
-            let s1 = m
-                .stage1
-                .with_context(|| format!("{}: holds no stage 1", p.display()))?;
-            (s1, m.bridge, p.display().to_string())
+            match (m.stage1, m.bridge) {
+                (Some(s1), b) => (s1, b, p.display().to_string()),
+                // A bridge file alone (`train-bridge` writes one): its bridge behind a stage 1
+                // of the paper's shapes, as deployed, with random weights.
+                (None, Some(b)) => (
+                    paper_stage1()?,
+                    Some(b),
+                    format!("random, paper shapes ({} holds no stage 1)", p.display()),
+                ),
+                (None, None) => {
+                    anyhow::bail!("{}: holds neither stage 1 nor a bridge", p.display())
+                }
+            }
         }
-        None => (
-            Stage1Net {
-                mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1)?,
-                features: Stage1Features::authors(),
-                prior: None,
-                output_min: None,
-            },
-            None,
-            "random".to_string(),
-        ),
+        None => (paper_stage1()?, None, "random".to_string()),
     };
     if let Some(p) = &bridge {
         b = Some(
@@ -95,10 +116,10 @@ fn bench(
                 .with_context(|| format!("{}: holds no bridge", p.display()))?,
         );
     }
-    let bridge_source = match (&bridge, &b) {
-        (Some(p), _) => p.display().to_string(),
-        (None, Some(_)) => source.clone(),
-        (None, None) => "random".to_string(),
+    let bridge_source = match (&bridge, &b, &model) {
+        (Some(p), _, _) => p.display().to_string(),
+        (None, Some(_), Some(p)) => p.display().to_string(),
+        (None, _, _) => "random".to_string(),
     };
     let mut b = match b {
         Some(b) => b,
@@ -218,19 +239,28 @@ fn bench(
             "batches": batches, "per_batch": per_batch,
             "method": "median and p99 over batches of the mean time per call",
         });
-        println!("{out}");
+        print_out(out)?;
     } else {
-        println!(
+        use std::fmt::Write;
+        let mut text = String::new();
+        writeln!(
+            text,
             "grf-infer bench ({}; stage 1 {source}, bridge {bridge_source})",
             want.name()
-        );
-        println!("  stage 1 {:?}: {} MACs", s1_sizes, s1_macs);
-        println!("  bridge  {:?}: {} MACs", b_sizes, b_macs);
+        )?;
+        writeln!(text, "  stage 1 {:?}: {} MACs", s1_sizes, s1_macs)?;
+        writeln!(text, "  bridge  {:?}: {} MACs", b_sizes, b_macs)?;
         if lane_members > 0 {
-            println!("  bridge: an ensemble, {lane_members} members run one per SIMD lane");
+            writeln!(
+                text,
+                "  bridge: an ensemble, {lane_members} members run one per SIMD lane"
+            )?;
         }
         if !had_drift {
-            println!("  drift: the bridge has none; timed with the default recipe's shape");
+            writeln!(
+                text,
+                "  drift: the bridge has none; timed with the default recipe's shape"
+            )?;
         }
         let chunked = t_bc.map(|t| ("bridge, chunked kernels", t));
         for (name, t) in [
@@ -245,11 +275,13 @@ fn bench(
         .into_iter()
         .chain(chunked)
         {
-            println!(
+            writeln!(
+                text,
                 "  {name:<24} median {:8.1} ns   p99 {:8.1} ns",
                 t.median_ns, t.p99_ns
-            );
+            )?;
         }
+        print_out(text.trim_end())?;
     }
     Ok(())
 }
@@ -272,11 +304,9 @@ fn info(path: PathBuf) -> Result<()> {
                                                 "ref_n": d.ref_n, "gain": d.gain,
                                                 "offset_n": d.offset_n, "centre_n": d.centre_n}))})
     });
-    println!(
-        "{}",
-        json!({"path": path.display().to_string(), "stage1": s1, "bridge": b, "metadata": m.metadata})
-    );
-    Ok(())
+    print_out(
+        json!({"path": path.display().to_string(), "stage1": s1, "bridge": b, "metadata": m.metadata}),
+    )
 }
 
 fn main() -> std::process::ExitCode {
