@@ -27,12 +27,15 @@ pub struct LinearSpec {
 /// A multilayer perceptron `y = denorm(L_n(act(... act(L_0(norm(x))))))` with one output.
 ///
 /// The activation follows every linear layer except the last. Input normalisation is
-/// `(x - mean) / std`, output de-normalisation `y * std + mean` (both optional, in f32 as torch).
+/// `(x - mean) * (1 / std)` with the reciprocal taken at load (a multiply on every tick where a
+/// division sat at the head of the network; within one rounding of torch's `(x - mean) / std`),
+/// output de-normalisation `y * std + mean` (both optional, in f32).
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<Layer>,
     sizes: Vec<usize>,
     act: Activation,
+    /// `(mean, 1 / std)` per input.
     in_norm: Option<(Vec<f32>, Vec<f32>)>,
     out_norm: Option<(f32, f32)>,
     a: Aligned,
@@ -164,7 +167,7 @@ impl Mlp {
             layers,
             sizes,
             act,
-            in_norm,
+            in_norm: in_norm.map(|(m, s)| (m, s.iter().map(|v| 1.0 / v).collect())),
             out_norm,
             a: Aligned::zeros(width),
             b: Aligned::zeros(width),
@@ -278,9 +281,9 @@ impl Mlp {
     #[inline]
     pub fn run(&mut self) -> f32 {
         let n = self.sizes[0];
-        if let Some((mean, std)) = &self.in_norm {
-            for ((x, m), s) in self.a[..n].iter_mut().zip(mean).zip(std) {
-                *x = (*x - *m) / *s;
+        if let Some((mean, inv_std)) = &self.in_norm {
+            for ((x, m), r) in self.a[..n].iter_mut().zip(mean).zip(inv_std) {
+                *x = (*x - *m) * *r;
             }
         }
         let pad = pad8(n);
