@@ -183,6 +183,22 @@ def test_replace_section_leaves_every_other_byte() -> None:
         sections.replace_section(broken, "table4", "x")
 
 
+def test_a_full_regeneration_carries_the_hand_kept_blocks_over() -> None:
+    kept = ("<!-- kept:speed-ab (measured by hand) -->\n## Speed, two builds\n\n| a | b |\n"
+            "<!-- /kept:speed-ab -->\n")
+    old = DOC + "\n" + kept
+    assert sections.kept_blocks(old) == {"speed-ab": kept}
+    # the regenerated text lacks the block: it comes back once, at the end, byte for byte
+    new = sections.carry_kept(old, "## Stage 1\n\nregenerated\n")
+    assert new == "## Stage 1\n\nregenerated\n\n" + kept
+    assert sections.carry_kept(old, new) == new
+    # a block the regenerated text has itself stays as the new text has it
+    fresh = kept.replace("| a | b |", "| c | d |")
+    assert sections.carry_kept(old, fresh) == fresh
+    # text without blocks is left alone
+    assert sections.carry_kept(DOC, "x\n") == "x\n"
+
+
 def test_only_rewrites_the_named_sections_in_place(tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     import grf_train.results as results

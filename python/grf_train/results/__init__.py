@@ -50,7 +50,7 @@ from grf_train.results.checks import error_budget, gate_check, static_check
 from grf_train.results.paper_tables import table4_section, table5_section, table6_section
 from grf_train.results.paths import ROOT, SHARED, SIM2REAL
 from grf_train.results.render import init_table, render
-from grf_train.results.sections import PAPER_SECTIONS, replace_section
+from grf_train.results.sections import PAPER_SECTIONS, carry_kept, replace_section
 from grf_train.results.speed import speed_section, speed_step
 from grf_train.results.steps import (
     SIM_SEED,
@@ -183,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         text = text.rstrip("\n") + "\n\n" + speed_section(speed)
     # Paths relative to the repository (the document is read from a clone anywhere).
     text = text.replace(str(ROOT) + "/", "").replace(str(SHARED.resolve()) + "/", "../shared/")
+    if doc.exists():
+        text = carry_kept(doc.read_text(), text)
     write_text_atomic(doc, text)
     print(f"wrote {doc}")
     return 0

@@ -1,8 +1,11 @@
 """Marked sections of ``docs/results.md``: each paper table sits between two marker comments,
 so that ``python -m grf_train.results --only table4,...`` can regenerate it in place and leave
-every other byte of the file as it was."""
+every other byte of the file as it was; and hand-kept blocks (figures the pipeline does not
+measure), which a full regeneration carries over."""
 
 from __future__ import annotations
+
+import re
 
 #: The paper-table sections, in the order a full regeneration writes them.
 PAPER_SECTIONS = ("table4", "table5", "table6")
@@ -55,3 +58,24 @@ def replace_section(text: str, name: str, body: str) -> str:
             return text[:i] + new + ("\n" if j < len(text) else "") + text[j:]
     sep = "" if text.endswith("\n\n") or not text else ("\n" if text.endswith("\n") else "\n\n")
     return text + sep + new
+
+
+#: A hand-kept block: measurements the pipeline does not make (e.g. two builds timed against
+#: each other), which a full regeneration carries over from the old document unchanged.
+_KEPT = re.compile(r"<!-- kept:([\w-]+)[^>]*-->\n.*?<!-- /kept:\1 -->\n?", re.DOTALL)
+
+
+def kept_blocks(text: str) -> dict[str, str]:
+    """The hand-kept blocks of ``text`` (``<!-- kept:NAME ... -->`` to ``<!-- /kept:NAME -->``),
+    by name, each with its markers."""
+    return {m.group(1): m.group(0) for m in _KEPT.finditer(text)}
+
+
+def carry_kept(old: str, new: str) -> str:
+    """``new`` with the hand-kept blocks of ``old`` that ``new`` lacks appended at its end, in
+    their order in ``old`` (a block ``new`` has itself is left as ``new`` has it)."""
+    have = kept_blocks(new)
+    for name, block in kept_blocks(old).items():
+        if name not in have:
+            new = new.rstrip("\n") + "\n\n" + block.rstrip("\n") + "\n"
+    return new
