@@ -32,12 +32,9 @@ fn bench_json_has_medians_and_p99s() {
     assert_eq!(v["model"], "random");
 }
 
-#[test]
-fn bench_with_model_and_info() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path();
-    let p = dir.join("m.safetensors");
-    std::fs::write(&p, common::paper_file()).unwrap();
+/// `grf-infer bench --json` on the model at `p`, few batches: the process output and its JSON
+/// (null when it printed none).
+fn quick_bench(p: &std::path::Path) -> (std::process::Output, serde_json::Value) {
     let out = Command::new(env!("CARGO_BIN_EXE_grf-infer"))
         .args([
             "bench",
@@ -48,11 +45,21 @@ fn bench_with_model_and_info() {
             "2",
             "--model",
         ])
-        .arg(&p)
+        .arg(p)
         .output()
         .unwrap();
+    let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    (out, v)
+}
+
+#[test]
+fn bench_with_model_and_info() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let p = dir.join("m.safetensors");
+    std::fs::write(&p, common::paper_file()).unwrap();
+    let (out, v) = quick_bench(&p);
     assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["bridge_model"].as_str().unwrap(), p.display().to_string());
     let info = Command::new(env!("CARGO_BIN_EXE_grf-infer"))
         .arg("info")
@@ -85,25 +92,12 @@ fn bench_takes_a_bridge_file_alone_behind_a_paper_stage1() {
         common::file(&common::stage("bridge", &[20, 16, 16, 1], 3), meta),
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_grf-infer"))
-        .args([
-            "bench",
-            "--json",
-            "--batches",
-            "20",
-            "--per-batch",
-            "2",
-            "--model",
-        ])
-        .arg(&p)
-        .output()
-        .unwrap();
+    let (out, v) = quick_bench(&p);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stage1_macs"], 7648);
     assert_eq!(v["bridge_sizes"], serde_json::json!([20, 16, 16, 1]));
     assert!(
