@@ -252,6 +252,54 @@ impl BridgeFeatures {
     }
 }
 
+/// The bridge's input window: every `step`-th of the most recent `(count - 1) step + 1` values,
+/// oldest first, kept as `step` interleaved rings of `count` values (ring `p` receives the
+/// values pushed at ticks `p` modulo `step`), so that each tick's window is one contiguous slice
+/// of the ring that just received a value: one copy into the network's input instead of a
+/// strided gather touching `count` cache lines. Never allocates after `new`.
+#[derive(Debug, Clone)]
+pub struct Window {
+    rings: Vec<Ring<f32>>,
+    /// The ring that received the newest value.
+    phase: usize,
+    count: usize,
+}
+
+impl Window {
+    /// A window of `count` values spaced `step` ticks (both at least 1), filled with zeros.
+    pub fn new(count: usize, step: usize) -> Window {
+        let count = count.max(1);
+        Window {
+            rings: (0..step.max(1)).map(|_| Ring::new(count, 0.0)).collect(),
+            phase: 0,
+            count,
+        }
+    }
+
+    /// Every value of every ring set to `v` (as if `v` had been pushed for the whole span).
+    pub fn fill(&mut self, v: f32) {
+        for r in &mut self.rings {
+            r.fill(v);
+        }
+    }
+
+    /// Push the newest value (one tick later than the previous one).
+    #[inline(always)]
+    pub fn push(&mut self, v: f32) {
+        self.phase += 1;
+        if self.phase == self.rings.len() {
+            self.phase = 0;
+        }
+        self.rings[self.phase].push(v);
+    }
+
+    /// The window, oldest first: the values pushed `(count - 1) step`, ..., `step`, 0 ticks ago.
+    #[inline(always)]
+    pub fn values(&self) -> &[f32] {
+        self.rings[self.phase].recent(self.count)
+    }
+}
+
 /// A fixed-capacity ring buffer of the most recent samples; never allocates after `new`.
 ///
 /// Stored mirrored (every sample written at `i` and `i + capacity`), so reading `k` samples
@@ -324,6 +372,29 @@ impl<T: Copy> Ring<T> {
 #[cfg(test)]
 mod tests {
     use super::Ring;
+
+    #[test]
+    fn window_is_the_strided_history_of_a_plain_ring() {
+        for (count, step) in [(20, 20), (40, 5), (3, 1), (1, 7), (5, 3)] {
+            let span = (count - 1) * step;
+            let mut plain = Ring::new(span + 1, 0.0f32);
+            let mut w = super::Window::new(count, step);
+            plain.fill(-1.0);
+            w.fill(-1.0);
+            for i in 0..(3 * span + 11) {
+                let v = i as f32 * 0.5 + 1.0;
+                plain.push(v);
+                w.push(v);
+                let want: Vec<f32> = plain
+                    .recent(span + 1)
+                    .iter()
+                    .step_by(step)
+                    .copied()
+                    .collect();
+                assert_eq!(w.values(), &want[..], "count {count} step {step} tick {i}");
+            }
+        }
+    }
 
     #[test]
     fn ring_reads_back_in_order() {

@@ -35,7 +35,7 @@ pub use act::Activation;
 pub use drift::ThermalDrift;
 pub use error::LoadError;
 pub use estimate::{Estimate, GrfEstimator};
-pub use features::{BridgeFeatures, Ring, Signal, Stage1Features};
+pub use features::{BridgeFeatures, Ring, Signal, Stage1Features, Window};
 pub use kernel::Isa;
 pub use leg_model::JointState;
 pub use mlp::{LinearSpec, Mlp};

@@ -35,7 +35,7 @@ use leg_model::JointState;
 
 use crate::error::LoadError;
 use crate::estimate::{Estimate, GrfEstimator};
-use crate::features::{Ring, Signal};
+use crate::features::{Ring, Signal, Window};
 use crate::kernel::Isa;
 use crate::model::{BridgeNet, ModelFile, Stage1Net};
 
@@ -48,7 +48,8 @@ pub struct TwoStageEstimator {
     hist: Ring<[f32; 6]>,
     /// `(component index, lag in ticks)` per stage-1 input column.
     plan: Vec<(usize, usize)>,
-    yhist: Ring<f32>,
+    /// The bridge's window of stage-1 outputs.
+    yhist: Window,
     seeded: bool,
     y_seeded: bool,
     last_y: f32,
@@ -77,7 +78,7 @@ impl TwoStageEstimator {
             bridge: None,
             hist,
             plan,
-            yhist: Ring::new(1, 0.0),
+            yhist: Window::new(1, 1),
             seeded: false,
             y_seeded: false,
             last_y: 0.0,
@@ -128,7 +129,9 @@ impl TwoStageEstimator {
             }
         }
         let span = bridge.as_ref().map_or(0, |b| b.features.span());
-        self.yhist = Ring::new(span + 1, 0.0);
+        self.yhist = bridge.as_ref().map_or(Window::new(1, 1), |b| {
+            Window::new(b.features.count, b.features.step)
+        });
         self.need = self.s1.features.max_lag + 1 + span;
         self.bridge = bridge;
         self.reset();
@@ -239,7 +242,7 @@ impl BridgeNet {
     /// thermal state (if any) starts cold at the first value and holds over non-finite ones.
     pub fn series(&mut self, y: &[f64]) -> Vec<f64> {
         let f = self.features;
-        let mut ring = Ring::new(f.span() + 1, 0.0f32);
+        let mut ring = Window::new(f.count, f.step);
         let mut seeded = false;
         let mut last = 0.0f32;
         let mut theta = 0.0f64;
@@ -262,13 +265,7 @@ impl BridgeNet {
                 if let Some(d) = &self.drift {
                     d.step(&mut theta, v);
                 }
-                let window = ring.recent(f.span() + 1);
-                for (d, v) in self
-                    .mlp
-                    .input_mut()
-                    .iter_mut()
-                    .zip(window.iter().step_by(f.step.max(1)))
-                {
+                for (d, v) in self.mlp.input_mut().iter_mut().zip(ring.values()) {
                     *d = *v;
                 }
                 let out = self.run_at(theta);
@@ -311,13 +308,7 @@ impl GrfEstimator for TwoStageEstimator {
                 if let Some(d) = &b.drift {
                     d.step(&mut self.theta, y);
                 }
-                let window = self.yhist.recent(b.features.span() + 1);
-                for (d, v) in b
-                    .mlp
-                    .input_mut()
-                    .iter_mut()
-                    .zip(window.iter().step_by(b.features.step.max(1)))
-                {
+                for (d, v) in b.mlp.input_mut().iter_mut().zip(self.yhist.values()) {
                     *d = *v;
                 }
                 let b = b.run_at(self.theta);
