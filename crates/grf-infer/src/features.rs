@@ -369,9 +369,37 @@ impl<T: Copy> Ring<T> {
     }
 }
 
+impl<const N: usize> Ring<[f32; N]> {
+    /// The stored rows as one flat slice, and the flat index of the newest row's first value:
+    /// value `c` of the row `k` ticks back (`k < capacity`) is at `newest - k N + c`.
+    #[inline(always)]
+    pub fn flat(&self) -> (&[f32], usize) {
+        (self.buf.as_flattened(), (self.head + self.cap) * N)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::Ring;
+
+    #[test]
+    fn flat_rows_read_as_ago() {
+        let mut r = Ring::new(4, [0.0f32; 3]);
+        r.fill([-1.0; 3]);
+        for i in 0..11 {
+            r.push([i as f32, i as f32 + 0.25, i as f32 + 0.5]);
+            let (flat, newest) = r.flat();
+            for k in 0..4 {
+                for c in 0..3 {
+                    assert_eq!(
+                        flat[newest - 3 * k + c],
+                        r.ago(k)[c],
+                        "tick {i} k {k} c {c}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn window_is_the_strided_history_of_a_plain_ring() {

@@ -46,8 +46,9 @@ pub struct TwoStageEstimator {
     bridge: Option<BridgeNet>,
     /// Joint-state history as f32 components (q1, q2, dq1, dq2, tau1, tau2).
     hist: Ring<[f32; 6]>,
-    /// `(component index, lag in ticks)` per stage-1 input column.
-    plan: Vec<(usize, usize)>,
+    /// Per stage-1 input column, where its value sits behind the end of the newest row in
+    /// `hist`'s flat storage (`Ring::flat`): `6 lag + 5 - component` values back, lag in ticks.
+    plan: Vec<usize>,
     /// The bridge's window of stage-1 outputs.
     yhist: Window,
     seeded: bool,
@@ -67,11 +68,12 @@ impl TwoStageEstimator {
         bridge: Option<BridgeNet>,
     ) -> Result<TwoStageEstimator, LoadError> {
         let hist = Ring::new(s1.features.max_lag + 1, [0.0f32; 6]);
+        let max_lag = s1.features.max_lag;
         let plan = s1
             .features
             .columns
             .iter()
-            .map(|(sig, lag)| (sig.index(), *lag))
+            .map(|(sig, lag)| 6 * (*lag).min(max_lag) + 5 - sig.index())
             .collect();
         let mut e = TwoStageEstimator {
             s1,
@@ -288,9 +290,13 @@ impl GrfEstimator for TwoStageEstimator {
             self.hist.fill(c);
             self.seeded = true;
         }
+        // One subtraction per column from the end of the newest row (no per-column lag clamp
+        // or row lookup on the tick).
+        let (flat, newest) = self.hist.flat();
+        let end = newest + 5;
         let input = self.s1.mlp.input_mut();
-        for (d, &(comp, lag)) in input.iter_mut().zip(self.plan.iter()) {
-            *d = self.hist.ago_ref(lag)[comp];
+        for (d, &back) in input.iter_mut().zip(self.plan.iter()) {
+            *d = flat[end - back];
         }
         let y = self.s1.run();
         if !y.is_finite() {
