@@ -6,23 +6,13 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use grf_infer::bench::demo_states;
-use grf_infer::{
-    Activation, BridgeFeatures, BridgeNet, GrfEstimator, Mlp, PAPER_BRIDGE_SIZES,
-    PAPER_STAGE1_SIZES, Stage1Features, Stage1Net, TwoStageEstimator,
-};
+use grf_infer::{Activation, BridgeNet, GrfEstimator, Mlp, Stage1Net, TwoStageEstimator};
 
 fn nets() -> (Stage1Net, BridgeNet) {
-    let s1 = Stage1Net {
-        mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1).unwrap(),
-        features: Stage1Features::authors(),
-        prior: None,
-        output_min: None,
-    };
-    let b = BridgeNet::new(
-        Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2).unwrap(),
-        BridgeFeatures::paper(),
-    );
-    (s1, b)
+    (
+        Stage1Net::paper_random(1).unwrap(),
+        BridgeNet::paper_random(2).unwrap(),
+    )
 }
 
 fn benches(c: &mut Criterion) {

@@ -3,9 +3,8 @@
 //! The fast forms share one exponential ([`exp_fast`]): `e^x = 2^(m/8) 2^(g/8)` with `m` the
 //! nearest integer to `8 x log2(e)`, `2^(m/8)` from an 8-entry table (one register in the SIMD
 //! forms) with `m >> 3` added to its exponent bits, and a cubic for `2^(g/8)`: a swish takes 7
-//! multiplies and multiply-adds, where a degree-6 polynomial for `2^f` took 11, on the two ports
-//! the layers' multiply-adds also need. Swish is `x / (1 + e^-x)`
-//! with one exact division; its error bound is in [`swish_fast`] and tested.
+//! multiplies and multiply-adds, on the two ports the layers' multiply-adds also need. Swish is
+//! `x / (1 + e^-x)` with one exact division; its error bound is in [`swish_fast`] and tested.
 
 /// The activation applied after every linear layer except the last.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -48,9 +48,12 @@ impl Signal {
         self as usize
     }
 
+    /// Joint-state components per sample (q1, q2, dq1, dq2, tau1, tau2).
+    pub const COUNT: usize = 6;
+
     /// All six components of `s` in f32 (the precision the networks see), in index order.
     #[inline(always)]
-    pub fn components(s: &JointState) -> [f32; 6] {
+    pub fn components(s: &JointState) -> [f32; Signal::COUNT] {
         [
             s.q[0] as f32,
             s.q[1] as f32,
@@ -255,8 +258,8 @@ impl BridgeFeatures {
 /// The bridge's input window: every `step`-th of the most recent `(count - 1) step + 1` values,
 /// oldest first, kept as `step` interleaved rings of `count` values (ring `p` receives the
 /// values pushed at ticks `p` modulo `step`), so that each tick's window is one contiguous slice
-/// of the ring that just received a value: one copy into the network's input instead of a
-/// strided gather touching `count` cache lines. Never allocates after `new`.
+/// of the ring that just received a value (one copy into the network's input, a few cache
+/// lines). Never allocates after `new`.
 #[derive(Debug, Clone)]
 pub struct Window {
     rings: Vec<Ring<f32>>,
@@ -350,15 +353,6 @@ impl<T: Copy> Ring<T> {
         self.buf[self.head + self.cap - k]
     }
 
-    /// The sample `k` pushes ago, by reference (0 = newest; `k` beyond the capacity reads the
-    /// oldest): as [`Ring::ago`] without copying the sample out, for reading one component of
-    /// a wide sample.
-    #[inline(always)]
-    pub fn ago_ref(&self, k: usize) -> &T {
-        let k = k.min(self.cap - 1);
-        &self.buf[self.head + self.cap - k]
-    }
-
     /// The `n` most recent samples, oldest first, as one contiguous slice (the mirrored storage
     /// makes every window contiguous); `n` is capped at the capacity.
     #[inline(always)]
@@ -370,11 +364,11 @@ impl<T: Copy> Ring<T> {
 }
 
 impl<const N: usize> Ring<[f32; N]> {
-    /// The stored rows as one flat slice, and the flat index of the newest row's first value:
-    /// value `c` of the row `k` ticks back (`k < capacity`) is at `newest - k N + c`.
+    /// The stored rows as one flat slice, and the flat index just past the newest row: value
+    /// `c` of the row `k` ticks back (`k < capacity`) is at `end - (k + 1) N + c`.
     #[inline(always)]
     pub fn flat(&self) -> (&[f32], usize) {
-        (self.buf.as_flattened(), (self.head + self.cap) * N)
+        (self.buf.as_flattened(), (self.head + self.cap + 1) * N)
     }
 }
 
@@ -388,11 +382,11 @@ mod tests {
         r.fill([-1.0; 3]);
         for i in 0..11 {
             r.push([i as f32, i as f32 + 0.25, i as f32 + 0.5]);
-            let (flat, newest) = r.flat();
+            let (flat, end) = r.flat();
             for k in 0..4 {
                 for c in 0..3 {
                     assert_eq!(
-                        flat[newest - 3 * k + c],
+                        flat[end - 3 * (k + 1) + c],
                         r.ago(k)[c],
                         "tick {i} k {k} c {c}"
                     );
@@ -437,7 +431,6 @@ mod tests {
                     (i - 4).max(-1)
                 };
                 assert_eq!(r.ago(k), want, "i {i} k {k}");
-                assert_eq!(*r.ago_ref(k), want, "i {i} k {k}");
             }
         }
         assert_eq!(r.capacity(), 5);

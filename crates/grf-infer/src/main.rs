@@ -6,10 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use grf_infer::bench::{Timing, bench_estimator, demo_states, time_per_call};
-use grf_infer::{
-    Activation, BridgeFeatures, BridgeNet, Isa, Mlp, ModelFile, PAPER_BRIDGE_SIZES,
-    PAPER_STAGE1_SIZES, Stage1Features, Stage1Net, ThermalDrift, TwoStageEstimator,
-};
+use grf_infer::{BridgeNet, Isa, ModelFile, Stage1Net, ThermalDrift, TwoStageEstimator};
 use serde_json::json;
 
 #[derive(Parser)]
@@ -57,17 +54,6 @@ enum Cmd {
     },
 }
 
-/// Stage 1 of the paper's shapes (9 x 32 swish, the authors' 14 feature columns) with random
-/// weights: the bench's stand-in where no stage 1 is given.
-fn paper_stage1() -> Result<Stage1Net> {
-    Ok(Stage1Net {
-        mlp: Mlp::random(&PAPER_STAGE1_SIZES, Activation::Swish, 1)?,
-        features: Stage1Features::authors(),
-        prior: None,
-        output_min: None,
-    })
-}
-
 /// Print `text` and a newline on standard output; a closed pipe (`grf-infer info M | head`)
 /// ends the output quietly instead of failing.
 fn print_out(text: impl std::fmt::Display) -> Result<()> {
@@ -98,7 +84,7 @@ fn bench(
                 // A bridge file alone (`train-bridge` writes one): its bridge behind a stage 1
                 // of the paper's shapes, as deployed, with random weights.
                 (None, Some(b)) => (
-                    paper_stage1()?,
+                    Stage1Net::paper_random(1)?,
                     Some(b),
                     format!("random, paper shapes ({} holds no stage 1)", p.display()),
                 ),
@@ -107,7 +93,7 @@ fn bench(
                 }
             }
         }
-        None => (paper_stage1()?, None, "random".to_string()),
+        None => (Stage1Net::paper_random(1)?, None, "random".to_string()),
     };
     if let Some(p) = &bridge {
         b = Some(
@@ -123,10 +109,7 @@ fn bench(
     };
     let mut b = match b {
         Some(b) => b,
-        None => BridgeNet::new(
-            Mlp::random(&PAPER_BRIDGE_SIZES, Activation::Swish, 2)?,
-            BridgeFeatures::paper(),
-        ),
+        None => BridgeNet::paper_random(2)?,
     };
     let want = match isa {
         "auto" => Isa::detect(),

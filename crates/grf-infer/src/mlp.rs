@@ -27,9 +27,9 @@ pub struct LinearSpec {
 /// A multilayer perceptron `y = denorm(L_n(act(... act(L_0(norm(x))))))` with one output.
 ///
 /// The activation follows every linear layer except the last. Input normalisation is
-/// `(x - mean) * (1 / std)` with the reciprocal taken at load (a multiply on every tick where a
-/// division sat at the head of the network; within one rounding of torch's `(x - mean) / std`),
-/// output de-normalisation `y * std + mean` (both optional, in f32).
+/// `(x - mean) * (1 / std)` with the reciprocal taken at load (no division on the tick; within
+/// one rounding of torch's `(x - mean) / std`), output de-normalisation `y * std + mean` (both
+/// optional, in f32).
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<Layer>,

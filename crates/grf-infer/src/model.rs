@@ -31,6 +31,18 @@ pub struct Stage1Net {
 }
 
 impl Stage1Net {
+    /// Stage 1 of the paper's shapes ([`crate::PAPER_STAGE1_SIZES`], swish, the authors' 14
+    /// feature columns, no prior or floor) with deterministic random weights: the benchmarks'
+    /// network where no file gives one.
+    pub fn paper_random(seed: u64) -> Result<Stage1Net, LoadError> {
+        Ok(Stage1Net {
+            mlp: Mlp::random(&crate::PAPER_STAGE1_SIZES, Activation::Swish, seed)?,
+            features: Stage1Features::authors(),
+            prior: None,
+            output_min: None,
+        })
+    }
+
     /// Evaluate on the network's input buffer (fill [`Mlp::input_mut`] first): the network's
     /// output plus the prior, floored at `output_min`, N. No allocation.
     #[inline]
@@ -104,6 +116,15 @@ impl BridgeNet {
             stance_min: None,
             drift: None,
         }
+    }
+
+    /// The paper's bridge ([`crate::PAPER_BRIDGE_SIZES`], swish, 20 x 20 ms) with deterministic
+    /// random weights, no gate or drift: the benchmarks' bridge where no file gives one.
+    pub fn paper_random(seed: u64) -> Result<BridgeNet, LoadError> {
+        Ok(BridgeNet::new(
+            Mlp::random(&crate::PAPER_BRIDGE_SIZES, Activation::Swish, seed)?,
+            BridgeFeatures::paper(),
+        ))
     }
 
     /// Run on the window already in `mlp`'s input (oldest first, newest last), applying the

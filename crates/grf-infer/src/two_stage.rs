@@ -45,9 +45,10 @@ pub struct TwoStageEstimator {
     s1: Stage1Net,
     bridge: Option<BridgeNet>,
     /// Joint-state history as f32 components (q1, q2, dq1, dq2, tau1, tau2).
-    hist: Ring<[f32; 6]>,
-    /// Per stage-1 input column, where its value sits behind the end of the newest row in
-    /// `hist`'s flat storage (`Ring::flat`): `6 lag + 5 - component` values back, lag in ticks.
+    hist: Ring<[f32; Signal::COUNT]>,
+    /// Per stage-1 input column, how far its value sits before the end of the newest row in
+    /// `hist`'s flat storage ([`Ring::flat`]): `(lag + 1) COUNT - component` values, lag in
+    /// ticks.
     plan: Vec<usize>,
     /// The bridge's window of stage-1 outputs.
     yhist: Window,
@@ -67,13 +68,13 @@ impl TwoStageEstimator {
         s1: Stage1Net,
         bridge: Option<BridgeNet>,
     ) -> Result<TwoStageEstimator, LoadError> {
-        let hist = Ring::new(s1.features.max_lag + 1, [0.0f32; 6]);
         let max_lag = s1.features.max_lag;
+        let hist = Ring::new(max_lag + 1, [0.0f32; Signal::COUNT]);
         let plan = s1
             .features
             .columns
             .iter()
-            .map(|(sig, lag)| 6 * (*lag).min(max_lag) + 5 - sig.index())
+            .map(|(sig, lag)| ((*lag).min(max_lag) + 1) * Signal::COUNT - sig.index())
             .collect();
         let mut e = TwoStageEstimator {
             s1,
@@ -290,10 +291,7 @@ impl GrfEstimator for TwoStageEstimator {
             self.hist.fill(c);
             self.seeded = true;
         }
-        // One subtraction per column from the end of the newest row (no per-column lag clamp
-        // or row lookup on the tick).
-        let (flat, newest) = self.hist.flat();
-        let end = newest + 5;
+        let (flat, end) = self.hist.flat();
         let input = self.s1.mlp.input_mut();
         for (d, &back) in input.iter_mut().zip(self.plan.iter()) {
             *d = flat[end - back];
