@@ -183,7 +183,7 @@ def test_replace_section_leaves_every_other_byte() -> None:
         sections.replace_section(broken, "table4", "x")
 
 
-def test_a_full_regeneration_carries_the_hand_kept_blocks_over() -> None:
+def test_carry_kept_brings_back_the_hand_kept_blocks_a_regeneration_lacks() -> None:
     kept = ("<!-- kept:speed-ab (measured by hand) -->\n## Speed, two builds\n\n| a | b |\n"
             "<!-- /kept:speed-ab -->\n")
     old = DOC + "\n" + kept
